@@ -1,0 +1,161 @@
+"""The scenario registry: every driving scenario the project trains and evaluates on.
+
+A scenario is a highway-env id plus the config that turns it into *our* task: the unified
+5-action DiscreteMetaAction (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER), one decision per
+second (policy_frequency = 1 Hz, so the BC waypoint horizons 1/2/3 s are steps +1/+2/+3), a
+finite duration, and a goal that the metrics (DESIGN.md, "Metrics") can check.
+
+Users test generalisation by overriding any highway-env config key:
+`envs.make_env("highway", overrides={"lanes_count": 4})`.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+SKILL_GROUPS = ("merge", "overtake", "emergency_brake", "give_way", "navigation")
+
+GoalKind = Literal["duration", "arrival", "exit"]
+
+# Policy frequency shared by every scenario [Hz]: one meta-action per second.
+POLICY_FREQUENCY = 1
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One registered scenario.
+
+    name:        registry key (`make_env(name)`).
+    env_id:      the highway-env gymnasium id it is built on.
+    config:      highway-env config applied on top of the id's defaults.
+    skill:       skill group (one of SKILL_GROUPS), for per-group metrics (paper Table 2).
+    goal:        what success means, in words.
+    goal_kind:   "duration" (survive the whole episode), "arrival" (reach the destination),
+                 "exit" (leave the highway by the exit lane).
+    lane_changes: False where lateral meta-actions are never available (masked).
+    lead_brake:  emergency-brake variant: a vehicle ahead of the ego brakes hard at a random moment.
+    """
+
+    name: str
+    env_id: str
+    config: dict[str, Any]
+    skill: str
+    goal: str
+    goal_kind: GoalKind
+    lane_changes: bool = True
+    lead_brake: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def full_config(self) -> dict[str, Any]:
+        """A fresh copy of the config (callers may mutate it)."""
+        return copy.deepcopy(self.config)
+
+
+def _action(target_speeds: list[float] | None = None) -> dict[str, Any]:
+    action: dict[str, Any] = {"type": "DiscreteMetaAction", "longitudinal": True, "lateral": True}
+    if target_speeds is not None:
+        action["target_speeds"] = target_speeds  # [m/s]
+    return action
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "highway": Scenario(
+        name="highway",
+        env_id="highway-fast-v0",
+        config={"action": _action(), "policy_frequency": POLICY_FREQUENCY, "duration": 30},
+        skill="overtake",
+        goal="drive 30 s in traffic without crashing, fast and keeping right",
+        goal_kind="duration",
+    ),
+    "highway-dense": Scenario(
+        name="highway-dense",
+        env_id="highway-fast-v0",
+        config={
+            "action": _action(),
+            "policy_frequency": POLICY_FREQUENCY,
+            "duration": 30,
+            "lanes_count": 4,
+            "vehicles_count": 30,
+            "vehicles_density": 1.5,
+        },
+        skill="overtake",
+        goal="drive 30 s in dense 4-lane traffic without crashing",
+        goal_kind="duration",
+    ),
+    "merge": Scenario(
+        name="merge",
+        env_id="merge-v0",
+        config={"action": _action(), "policy_frequency": POLICY_FREQUENCY, "simulation_frequency": 5, "duration": 20},
+        skill="merge",
+        goal="let the merging vehicles in and pass the merge section without crashing",
+        goal_kind="duration",
+    ),
+    "roundabout": Scenario(
+        name="roundabout",
+        env_id="roundabout-v0",
+        config={"action": _action([0, 8, 16]), "policy_frequency": POLICY_FREQUENCY, "duration": 11},
+        skill="give_way",
+        goal="enter the roundabout giving way, and leave it at the assigned exit",
+        goal_kind="arrival",
+    ),
+    "intersection": Scenario(
+        name="intersection",
+        env_id="intersection-v0",
+        config={
+            "action": _action([0, 4.5, 9]),
+            "policy_frequency": POLICY_FREQUENCY,
+            "duration": 13,
+            "destination": "o1",
+        },
+        skill="give_way",
+        goal="cross the unsignalised intersection to the destination, yielding to traffic",
+        goal_kind="arrival",
+        lane_changes=False,
+    ),
+    "exit": Scenario(
+        name="exit",
+        env_id="exit-v0",
+        config={"action": _action([18, 24, 30]), "policy_frequency": POLICY_FREQUENCY, "duration": 18},
+        skill="navigation",
+        goal="reach the exit lane and leave the highway through the exit",
+        goal_kind="exit",
+    ),
+    "two-way": Scenario(
+        name="two-way",
+        env_id="two-way-v0",
+        config={"action": _action(), "policy_frequency": POLICY_FREQUENCY, "simulation_frequency": 5, "duration": 20},
+        skill="overtake",
+        goal="overtake slower traffic using the oncoming lane without a head-on crash",
+        goal_kind="duration",
+    ),
+    "emergency-brake": Scenario(
+        name="emergency-brake",
+        env_id="highway-fast-v0",
+        config={
+            "action": _action(),
+            "policy_frequency": POLICY_FREQUENCY,
+            "duration": 20,
+            "vehicles_count": 15,
+        },
+        skill="emergency_brake",
+        goal="survive a hard brake of the vehicle ahead, at a random moment, without crashing",
+        goal_kind="duration",
+        lead_brake=True,
+    ),
+}
+
+
+def get_scenario(name: str) -> Scenario:
+    """The registered scenario `name`, or a ValueError that lists the valid names."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}") from None
+
+
+def scenarios_in_group(skill: str) -> list[str]:
+    if skill not in SKILL_GROUPS:
+        raise ValueError(f"unknown skill group {skill!r}; valid groups: {', '.join(SKILL_GROUPS)}")
+    return [name for name, sc in SCENARIOS.items() if sc.skill == skill]

@@ -1,0 +1,36 @@
+"""`expertad-bench SUBCOMMAND ...`: benchmarks that print their figures.
+
+Each subcommand is a module `trainers.bench.<name>` with a `main(argv) -> int`.
+Figures compared against each other are measured side by side in one run.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+SUBCOMMANDS = {
+    "env": "observation overhead vs raw env.step per scenario, 2-worker collector scaling",
+    "latency": "Expert-ADS vs all-experts dense vs DenseADS: latency, GFLOPs, params",
+    "collect": "dataset collection speed with 1 vs 2 workers",
+    "throughput": "PPO training frames/s vs raw env.step, 1 vs 2 workers (and SB3 if installed)",
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print("usage: expertad-bench {" + ",".join(SUBCOMMANDS) + "} [options]\n")
+        for name, text in SUBCOMMANDS.items():
+            print(f"  {name:<11} {text}")
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        print(f"expertad-bench: unknown subcommand {name!r}; expected one of {sorted(SUBCOMMANDS)}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(f"trainers.bench.{name}")
+    return int(module.main(rest) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
