@@ -1,0 +1,387 @@
+"""Closed-loop driving metrics: pure functions over per-episode records.
+
+Every definition follows DESIGN.md, "Metrics (one definition everywhere)":
+
+- collision rate: share of episodes that end in a crash.
+- success rate: share of episodes with no crash, still on the road at the end, that reach the
+  scenario's goal (arrival where the scenario has one, else the full episode duration).
+- route completion (RC): furthest progress along the route where the scenario has a route end
+  (goal kinds "arrival" and "exit"), else steps survived over the episode limit; averaged.
+- driving score (DS): per episode RC x 0.60^vehicle_collisions x 0.65^offroad_events, averaged
+  (CARLA leaderboard penalties).
+- mean speed [m/s], mean return, share of steps with time-to-collision < 1.5 s, mean |jerk| [m/s^3].
+
+Per-episode quantities (speed, TTC share, |jerk|, return, DS, RC) are computed per episode and then
+averaged over episodes, so every episode weighs the same and the confidence interval is over
+episodes. Groups (skill groups, overall) pool their episodes.
+
+Confidence intervals (95 %): Wilson score interval for rates (it stays inside [0, 1] and behaves at
+0 % and 100 %), Student-t interval for means (t quantile computed here from the regularised
+incomplete beta function; no scipy). A mean over one episode has no interval (None).
+
+Paired comparison of two policies on the shared seeds: episodes are matched on (scenario, seed);
+the per-pair differences (B - A) of DS and return get a mean with a Student-t interval and an exact
+two-sided sign test (ties dropped).
+
+No env or model code here: the records are filled by `trainers/evaluate.py`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+# CARLA leaderboard infraction coefficients used by DS.
+VEHICLE_COLLISION_PENALTY = 0.60
+OFFROAD_PENALTY = 0.65
+# A step counts as a TTC violation below this time to collision [s].
+TTC_THRESHOLD_S = 1.5
+CONFIDENCE = 0.95
+
+RATE_METRICS = ("collision_rate", "success_rate")
+MEAN_METRICS = ("route_completion", "driving_score", "mean_speed", "mean_return", "ttc_violation_rate", "mean_abs_jerk")
+
+
+@dataclass
+class EpisodeRecord:
+    """What one closed-loop episode leaves behind; one value per policy decision in the lists.
+
+    scenario:        registry name.
+    seed:            the reset seed of the episode (pairs episodes across policies).
+    goal_kind:       "duration" | "arrival" | "exit" (the scenario's, see envs/scenarios.py).
+    steps:           decisions taken until the episode ended.
+    max_steps:       the episode limit in decisions (duration x policy_frequency).
+    crashed:         the episode ended in a crash.
+    vehicle_collisions: collisions with other vehicles (highway-env ends the episode on the first).
+    offroad_events:  times the ego left the road (on-road -> off-road transitions).
+    on_road_at_end:  the ego is on the road at the last step.
+    arrived:         the scenario's goal (destination / exit) was reached.
+    route_progress:  furthest progress along the route, in [0, 1] (used where the goal is a route end).
+    speeds:          ego speed after each decision [m/s].
+    rewards:         reward of each decision (env reward + collision penalty).
+    ttc:             time to collision with the vehicle ahead in the ego lane after each decision
+                     [s]; math.inf where nothing is ahead or the gap is opening.
+    accelerations:   longitudinal ego acceleration at each decision [m/s^2].
+    latencies_ms:    wall time of each policy decision [ms].
+    expert_counts:   per expert, the number of decisions that selected it (empty for dense/no MoE).
+    dt:              time between decisions [s] (1 / policy_frequency).
+    """
+
+    scenario: str
+    seed: int
+    goal_kind: str
+    steps: int
+    max_steps: int
+    crashed: bool
+    vehicle_collisions: int
+    offroad_events: int
+    on_road_at_end: bool
+    arrived: bool
+    route_progress: float
+    speeds: list[float] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    ttc: list[float] = field(default_factory=list)
+    accelerations: list[float] = field(default_factory=list)
+    latencies_ms: list[float] = field(default_factory=list)
+    expert_counts: list[int] = field(default_factory=list)
+    dt: float = 1.0
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["ttc"] = [None if not math.isfinite(x) else x for x in self.ttc]  # JSON has no inf
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> EpisodeRecord:
+        data = dict(data)
+        data["ttc"] = [math.inf if x is None else float(x) for x in data.get("ttc", [])]
+        return cls(**data)
+
+
+# ----------------------------------------------------------------------------- per episode
+
+
+def route_completion(ep: EpisodeRecord) -> float:
+    """RC in [0, 1]: route progress where the goal is a route end, else steps survived / limit."""
+    if ep.goal_kind in ("arrival", "exit"):
+        return 1.0 if ep.arrived else min(max(ep.route_progress, 0.0), 1.0)
+    if ep.max_steps <= 0:
+        raise ValueError(f"episode of {ep.scenario!r} has max_steps={ep.max_steps}; expected > 0")
+    return min(ep.steps / ep.max_steps, 1.0)
+
+
+def is_success(ep: EpisodeRecord) -> bool:
+    """No crash, on the road at the end, and the goal reached (arrival, else the full duration)."""
+    if ep.crashed or not ep.on_road_at_end:
+        return False
+    if ep.goal_kind in ("arrival", "exit"):
+        return bool(ep.arrived)
+    return ep.steps >= ep.max_steps
+
+
+def driving_score(ep: EpisodeRecord) -> float:
+    """DS = RC x 0.60^vehicle_collisions x 0.65^offroad_events (one episode)."""
+    return (
+        route_completion(ep)
+        * VEHICLE_COLLISION_PENALTY ** ep.vehicle_collisions
+        * OFFROAD_PENALTY ** ep.offroad_events
+    )
+
+
+def episode_return(ep: EpisodeRecord) -> float:
+    return float(sum(ep.rewards))
+
+
+def episode_mean_speed(ep: EpisodeRecord) -> float:
+    return float(sum(ep.speeds) / len(ep.speeds)) if ep.speeds else 0.0
+
+
+def ttc_violation_share(ep: EpisodeRecord, threshold_s: float = TTC_THRESHOLD_S) -> float:
+    """Share of the episode's steps whose time to collision is below `threshold_s`."""
+    if not ep.ttc:
+        return 0.0
+    return sum(1 for x in ep.ttc if x < threshold_s) / len(ep.ttc)
+
+
+def jerk(accelerations: Sequence[float], dt: float) -> list[float]:
+    """Finite-difference jerk [m/s^3] of accelerations sampled every `dt` seconds."""
+    if dt <= 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    return [(b - a) / dt for a, b in zip(accelerations[:-1], accelerations[1:])]
+
+
+def episode_mean_abs_jerk(ep: EpisodeRecord) -> float:
+    values = jerk(ep.accelerations, ep.dt)
+    return float(sum(abs(x) for x in values) / len(values)) if values else 0.0
+
+
+def offroad_events(on_road: Iterable[bool], start_on_road: bool = True) -> int:
+    """Number of on-road -> off-road transitions in a sequence of per-step on-road flags."""
+    events, previous = 0, start_on_road
+    for flag in on_road:
+        if previous and not flag:
+            events += 1
+        previous = bool(flag)
+    return events
+
+
+def time_to_collision(gap_m: float, ego_speed: float, lead_speed: float) -> float:
+    """TTC [s] to a lead vehicle `gap_m` metres ahead (bumper to bumper); inf if not closing."""
+    if gap_m <= 0:
+        return 0.0
+    closing = ego_speed - lead_speed  # [m/s]
+    return gap_m / closing if closing > 1e-6 else math.inf
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def _betacf(a: float, b: float, x: float) -> float:
+    """Continued fraction of the incomplete beta function (modified Lentz)."""
+    tiny, eps = 1e-300, 1e-15
+    qab, qap, qam = a + b, a + 1.0, a - 1.0
+    c, d = 1.0, 1.0 - qab * x / qap
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 400):
+        m2 = 2 * m
+        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + aa / c
+        c = c if abs(c) > tiny else tiny
+        h *= d * c
+        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
+        d = 1.0 + aa * d
+        d = 1.0 / (d if abs(d) > tiny else tiny)
+        c = 1.0 + aa / c
+        c = c if abs(c) > tiny else tiny
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < eps:
+            break
+    return h
+
+
+def regularized_beta(x: float, a: float, b: float) -> float:
+    """I_x(a, b), the regularised incomplete beta function."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    log_front = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
+    if x < (a + 1.0) / (a + b + 2.0):
+        return math.exp(log_front) * _betacf(a, b, x) / a
+    return 1.0 - math.exp(log_front) * _betacf(b, a, 1.0 - x) / b
+
+
+def student_t_cdf(t: float, df: float) -> float:
+    tail = 0.5 * regularized_beta(df / (df + t * t), df / 2.0, 0.5)
+    return 1.0 - tail if t >= 0 else tail
+
+
+def student_t_quantile(p: float, df: float) -> float:
+    """Inverse of `student_t_cdf` by bisection (monotone; 200 halvings reach float precision)."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must be in (0, 1), got {p}")
+    if p < 0.5:
+        return -student_t_quantile(1.0 - p, df)
+    lo, hi = 0.0, 1.0
+    while student_t_cdf(hi, df) < p:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if student_t_cdf(mid, df) < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _normal_quantile(p: float) -> float:
+    # The t quantile tends to the normal one; df = 1e9 is the normal to float precision.
+    return student_t_quantile(p, 1e9)
+
+
+def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float] | None:
+    """Wilson score interval for a binomial proportion; None for n = 0."""
+    if n <= 0:
+        return None
+    z = _normal_quantile(0.5 + confidence / 2.0)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def mean_interval(values: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, tuple[float, float] | None]:
+    """Mean and its Student-t interval (None when fewer than two values)."""
+    n = len(values)
+    if n == 0:
+        return math.nan, None
+    mean = sum(values) / n
+    if n < 2:
+        return mean, None
+    var = sum((x - mean) ** 2 for x in values) / (n - 1)
+    half = student_t_quantile(0.5 + confidence / 2.0, n - 1) * math.sqrt(var / n)
+    return mean, (mean - half, mean + half)
+
+
+def sign_test(differences: Sequence[float]) -> dict[str, Any]:
+    """Exact two-sided sign test on paired differences; zero differences (ties) are dropped."""
+    wins = sum(1 for d in differences if d > 0)
+    losses = sum(1 for d in differences if d < 0)
+    n = wins + losses
+    if n == 0:
+        p_value = 1.0
+    else:
+        k = min(wins, losses)
+        tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+        p_value = min(1.0, 2.0 * tail)
+    return {"wins": wins, "losses": losses, "ties": len(differences) - n, "p_value": p_value}
+
+
+def percentile(values: Sequence[float], q: float) -> float:
+    """Linear-interpolated percentile, q in [0, 100]."""
+    if not values:
+        return math.nan
+    ordered = sorted(values)
+    pos = (len(ordered) - 1) * q / 100.0
+    lo, hi = math.floor(pos), math.ceil(pos)
+    return ordered[lo] + (ordered[hi] - ordered[lo]) * (pos - lo)
+
+
+# ----------------------------------------------------------------------------- aggregation
+
+
+def _ci(interval: tuple[float, float] | None) -> list[float] | None:
+    return None if interval is None else [interval[0], interval[1]]
+
+
+def summarize(episodes: Sequence[EpisodeRecord], expert_names: Sequence[str] | None = None) -> dict[str, Any]:
+    """All DESIGN.md metrics over a set of episodes, each with its 95 % interval (`<name>_ci`)."""
+    if not episodes:
+        raise ValueError("summarize needs at least one episode")
+    n = len(episodes)
+    out: dict[str, Any] = {"episodes": n}
+    crashes = sum(1 for ep in episodes if ep.crashed)
+    successes = sum(1 for ep in episodes if is_success(ep))
+    out["collision_rate"], out["collision_rate_ci"] = crashes / n, _ci(wilson_interval(crashes, n))
+    out["success_rate"], out["success_rate_ci"] = successes / n, _ci(wilson_interval(successes, n))
+    per_episode = {
+        "route_completion": [route_completion(ep) for ep in episodes],
+        "driving_score": [driving_score(ep) for ep in episodes],
+        "mean_speed": [episode_mean_speed(ep) for ep in episodes],
+        "mean_return": [episode_return(ep) for ep in episodes],
+        "ttc_violation_rate": [ttc_violation_share(ep) for ep in episodes],
+        "mean_abs_jerk": [episode_mean_abs_jerk(ep) for ep in episodes],
+    }
+    for name, values in per_episode.items():
+        mean, interval = mean_interval(values)
+        out[name], out[f"{name}_ci"] = mean, _ci(interval)
+    out["vehicle_collisions"] = sum(ep.vehicle_collisions for ep in episodes)
+    out["offroad_events"] = sum(ep.offroad_events for ep in episodes)
+    out["steps"] = sum(ep.steps for ep in episodes)
+    latencies = [x for ep in episodes for x in ep.latencies_ms]
+    out["latency_ms"] = {
+        "median": percentile(latencies, 50),
+        "p10": percentile(latencies, 10),
+        "p90": percentile(latencies, 90),
+        "decisions": len(latencies),
+    }
+    out["expert_usage"] = expert_usage(episodes, expert_names)
+    return out
+
+
+def expert_usage(episodes: Sequence[EpisodeRecord], expert_names: Sequence[str] | None = None) -> dict[str, float]:
+    """Share of decisions sent to each expert (sums to top-k); empty for policies without routing."""
+    counted = [ep for ep in episodes if ep.expert_counts]
+    if not counted:
+        return {}
+    n_experts = max(len(ep.expert_counts) for ep in counted)
+    names = list(expert_names) if expert_names is not None else [f"expert_{i}" for i in range(n_experts)]
+    if len(names) != n_experts:
+        raise ValueError(f"{len(names)} expert names for {n_experts} experts")
+    decisions = sum(ep.steps for ep in counted)
+    totals = [0] * n_experts
+    for ep in counted:
+        for i, count in enumerate(ep.expert_counts):
+            totals[i] += count
+    return {name: (total / decisions if decisions else 0.0) for name, total in zip(names, totals)}
+
+
+def aggregate(
+    episodes: Sequence[EpisodeRecord],
+    skill_of: Callable[[str], str] | Mapping[str, str],
+    expert_names: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Metrics per scenario, per skill group and overall: {"scenarios", "groups", "overall"}."""
+    lookup = skill_of.__getitem__ if isinstance(skill_of, Mapping) else skill_of
+    by_scenario: dict[str, list[EpisodeRecord]] = {}
+    by_group: dict[str, list[EpisodeRecord]] = {}
+    for ep in episodes:
+        by_scenario.setdefault(ep.scenario, []).append(ep)
+        by_group.setdefault(lookup(ep.scenario), []).append(ep)
+    return {
+        "scenarios": {name: summarize(eps, expert_names) for name, eps in by_scenario.items()},
+        "groups": {name: summarize(eps, expert_names) for name, eps in by_group.items()},
+        "overall": summarize(episodes, expert_names),
+    }
+
+
+def paired_comparison(a: Sequence[EpisodeRecord], b: Sequence[EpisodeRecord]) -> dict[str, Any]:
+    """B minus A on the (scenario, seed) pairs both ran: DS and return differences with CI and sign test."""
+    index_a = {(ep.scenario, ep.seed): ep for ep in a}
+    pairs = [(index_a[(ep.scenario, ep.seed)], ep) for ep in b if (ep.scenario, ep.seed) in index_a]
+    out: dict[str, Any] = {"pairs": len(pairs)}
+    for name, fn in (("driving_score", driving_score), ("return", episode_return)):
+        diffs = [fn(eb) - fa for fa, eb in ((fn(x), y) for x, y in pairs)]
+        mean, interval = mean_interval(diffs)
+        out[name] = {"mean_diff": mean, "mean_diff_ci": _ci(interval), **sign_test(diffs)}
+    crash_a = sum(1 for x, _ in pairs if x.crashed)
+    crash_b = sum(1 for _, y in pairs if y.crashed)
+    out["crashes"] = {"a": crash_a, "b": crash_b}
+    return out
