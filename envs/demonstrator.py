@@ -1,0 +1,442 @@
+"""Demonstrator drivers that label states with one of the 5 meta-actions.
+
+`make_demonstrator(scenario_name, kind="rule"|"lookahead", seed=None)` returns an object with
+`reset()` and `act(env_unwrapped) -> int`, an index into 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT,
+3 FASTER, 4 SLOWER that is always in `env_unwrapped.action_type.get_available_actions()`.
+
+RuleDemonstrator (default, "rule")
+    An IDM/MOBIL-style driver. IDM (Treiber et al. 2000) proposes the longitudinal meta-action
+    from the gap and closing speed to the leader of the lane; MOBIL (Kesting et al. 2007) proposes
+    lane changes when the IDM acceleration gained in a side lane exceeds a threshold and the new
+    follower would not have to brake harder than `max_braking_imposed`. Every candidate then goes
+    through a time-to-collision safety check: the ego's own controller (the MDPVehicle dynamics,
+    which the driver knows) is rolled out for a few seconds for the candidate followed by a
+    fallback (hold, or slow down), the other vehicles are extrapolated along their lanes/routes
+    with their current speed and acceleration, and a candidate is only taken if the predicted
+    longitudinal and lateral clearances stay above time-growing margins. When no candidate is safe,
+    the one whose first predicted conflict is latest (then with the largest clearance) is taken.
+    Scenario rules on top: keep right on highways; overtake in `two-way` only when the oncoming
+    lane is clear for the whole manoeuvre (a long horizon against oncoming traffic); move right
+    toward the exit lane in `exit`; give way (gap acceptance over a longer horizon) at the
+    intersection and in the roundabout, where vehicles cross at any heading.
+
+LookaheadDemonstrator ("lookahead", privileged)
+    Exhaustive search over short action sequences on deep copies of the simulator (the other
+    vehicles react as they really will), scoring crash-free return; the rule driver's choice breaks
+    ties and serves as the default continuation. Slower (tens of simulator copies per decision)
+    but stronger.
+
+Neither driver draws random numbers from the simulator's generators, so labelling a state (e.g.
+`make_env(..., expert_labels=True)`) never changes the episode that follows.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from envs.scenarios import get_scenario
+
+LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = 0, 1, 2, 3, 4
+ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
+
+VEHICLE_LENGTH = 5.0  # [m] highway-env Vehicle.LENGTH
+VEHICLE_WIDTH = 2.0  # [m] highway-env Vehicle.WIDTH
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """Tunable parameters of the rule driver (units in brackets)."""
+
+    horizon: float = 4.0  # [s] safety-check rollout length
+    margin_long0: float = 1.5  # [m] longitudinal clearance required at t=0
+    margin_long_rate: float = 0.6  # [m/s] growth of the longitudinal margin with prediction time
+    margin_lat0: float = 0.3  # [m] lateral clearance required at t=0
+    margin_lat_rate: float = 0.1  # [m/s] growth of the lateral margin
+    idm_time_gap: float = 1.5  # [s] IDM desired time headway
+    idm_min_gap: float = 10.0  # [m] IDM jam distance (bumper to bumper + length, as highway-env)
+    idm_acc: float = 3.0  # [m/s2] IDM maximal acceleration
+    idm_dec: float = 5.0  # [m/s2] IDM comfortable deceleration
+    faster_threshold: float = 0.3  # [m/s2] IDM acceleration above which FASTER is proposed
+    slower_threshold: float = -1.0  # [m/s2] IDM acceleration below which SLOWER is proposed
+    mobil_gain: float = 0.4  # [m/s2] MOBIL minimal acceleration gain for a lane change
+    mobil_politeness: float = 0.1  # [] MOBIL politeness factor
+    max_braking_imposed: float = 2.5  # [m/s2] MOBIL safety criterion for the new follower
+    keep_right_bias: float = 0.2  # [m/s2] MOBIL bias toward the right lane (keep-right rule)
+    oncoming_horizon: float = 0.0  # [s] extra check horizon against oncoming traffic (two-way)
+    crossing_horizon: float = 0.0  # [s] extra check horizon against crossing traffic (junctions)
+    exit_lane_bias: float = 0.0  # [m/s2] MOBIL bias toward the exit lane (exit)
+    look_range: float = 120.0  # [m] vehicles farther than this are ignored
+
+
+SCENARIO_PARAMS: dict[str, DriverParams] = {
+    "highway": DriverParams(),
+    "highway-dense": DriverParams(),
+    "emergency-brake": DriverParams(),
+    "merge": DriverParams(),
+    "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0),
+    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5),
+    "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5),
+    "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
+}
+
+
+def _wrap(angle: float | np.ndarray) -> Any:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+class _EgoModel:
+    """A light copy of the ego MDPVehicle that is stepped alone on the (shared, read-only) road.
+
+    Deep-copying the ego would copy the whole road; only the mutable state is copied here.
+    """
+
+    def __init__(self, ego: Any):
+        self.v = copy.copy(ego)
+        self.v.position = np.array(ego.position, dtype=float)
+        self.v.route = list(ego.route) if ego.route else ego.route
+        self.v.action = dict(ego.action)
+        self.v.history = type(ego.history)(maxlen=1)
+        self.v.log = []
+
+
+class RuleDemonstrator:
+    """IDM/MOBIL rule driver with a predictive TTC safety check (see module docstring)."""
+
+    kind = "rule"
+
+    def __init__(self, scenario_name: str, seed: int | None = None, params: DriverParams | None = None):
+        self.scenario = get_scenario(scenario_name)
+        self.params = params or SCENARIO_PARAMS.get(scenario_name, DriverParams())
+        self.seed = seed
+        # The road's generator is swapped for this one while the ego model is rolled out, so that
+        # predictions never consume the simulator's random numbers.
+        self._rng = np.random.RandomState(0 if seed is None else seed)
+
+    def reset(self) -> None:
+        self._rng = np.random.RandomState(0 if self.seed is None else self.seed)
+
+    # ------------------------------------------------------------------ IDM / MOBIL
+    def _idm(self, speed: float, target: float, lead: Any | None, gap: float | None) -> float:
+        """IDM acceleration [m/s2]: a(1 - (v/v0)^4 - (s*/s)^2), s* = s0 + vT + v dv / 2 sqrt(ab)."""
+        p = self.params
+        acc = p.idm_acc * (1 - (max(speed, 0.0) / max(target, 1e-3)) ** 4)
+        if lead is not None and gap is not None:
+            dv = speed - lead.speed
+            s_star = p.idm_min_gap + speed * p.idm_time_gap + speed * dv / (2 * math.sqrt(p.idm_acc * p.idm_dec))
+            acc -= p.idm_acc * (max(s_star, 0.0) / max(gap, 1e-3)) ** 2
+        return acc
+
+    @staticmethod
+    def _gap(road: Any, behind: Any, front: Any, lane_index: Any) -> float:
+        lane = road.network.get_lane(lane_index)
+        return lane.local_coordinates(front.position)[0] - lane.local_coordinates(behind.position)[0]
+
+    def _lane_acc(self, env: Any, ego: Any, lane_index: Any, speed_target: float) -> tuple[float, Any, Any]:
+        road = env.road
+        front, rear = road.neighbour_vehicles(ego, lane_index)
+        gap = self._gap(road, ego, front, lane_index) if front is not None else None
+        return self._idm(ego.speed, speed_target, front, gap), front, rear
+
+    def _follower_acc(self, env: Any, follower: Any, front: Any, lane_index: Any) -> float:
+        if follower is None:
+            return 0.0
+        target = getattr(follower, "target_speed", follower.speed)
+        gap = self._gap(env.road, follower, front, lane_index) if front is not None else None
+        return self._idm(follower.speed, target, front, gap)
+
+    def _proposals(self, env: Any, avail: list[int]) -> list[int]:
+        """Candidate actions, most wanted first (IDM longitudinal + MOBIL lateral)."""
+        p = self.params
+        ego = env.vehicle
+        speeds = ego.target_speeds
+        v_max = float(speeds[-1])
+        lane_idx = ego.target_lane_index
+        acc_here, front_here, rear_here = self._lane_acc(env, ego, lane_idx, v_max)
+
+        lateral: list[tuple[float, int]] = []
+        if self.scenario.lane_changes:
+            for action, delta in ((LANE_LEFT, -1), (LANE_RIGHT, +1)):
+                if action not in avail or ego.lane_index != ego.target_lane_index:
+                    continue
+                side = (lane_idx[0], lane_idx[1], lane_idx[2] + delta)
+                try:
+                    env.road.network.get_lane(side)
+                except (KeyError, IndexError):
+                    continue
+                acc_side, front_side, rear_side = self._lane_acc(env, ego, side, v_max)
+                # MOBIL safety criterion: the new follower must not brake harder than allowed.
+                new_rear_after = self._follower_acc(env, rear_side, ego, side)
+                if rear_side is not None and new_rear_after < -p.max_braking_imposed:
+                    continue
+                new_rear_before = self._follower_acc(env, rear_side, front_side, side)
+                old_rear_before = self._follower_acc(env, rear_here, ego, lane_idx)
+                old_rear_after = self._follower_acc(env, rear_here, front_here, lane_idx)
+                gain = acc_side - acc_here + p.mobil_politeness * (
+                    new_rear_after - new_rear_before + old_rear_after - old_rear_before
+                )
+                gain += self._lane_bias(env, ego, side, delta)
+                if gain > p.mobil_gain:
+                    lateral.append((gain, action))
+        lateral.sort(reverse=True)
+
+        if acc_here > p.faster_threshold:
+            longitudinal = [FASTER, IDLE, SLOWER]
+        elif acc_here < p.slower_threshold:
+            longitudinal = [SLOWER, IDLE, FASTER]
+        else:
+            longitudinal = [IDLE, SLOWER, FASTER]
+        order = [a for _, a in lateral] + longitudinal + [LANE_RIGHT, LANE_LEFT]
+        seen: list[int] = []
+        for a in order:
+            if a in avail and a not in seen:
+                seen.append(a)
+        return seen
+
+    def _lane_bias(self, env: Any, ego: Any, side: Any, delta: int) -> float:
+        p = self.params
+        bias = p.keep_right_bias * delta
+        if self.scenario.name == "two-way":
+            # Lane 0 of ("a","b") is the oncoming lane: only worth it to overtake (IDM gain).
+            bias = p.keep_right_bias * delta
+        if p.exit_lane_bias and self.scenario.goal_kind == "exit":
+            bias += p.exit_lane_bias * delta
+        return bias
+
+    # ------------------------------------------------------------------ prediction
+    def _others(self, env: Any, times: np.ndarray) -> list[tuple[Any, np.ndarray]]:
+        """Extrapolated (x, y, heading) [S, 3] of every relevant vehicle, along its lane/route."""
+        ego = env.vehicle
+        road = env.road
+        out = []
+        for v in road.vehicles:
+            if v is ego:
+                continue
+            if np.linalg.norm(v.position - ego.position) > self.params.look_range:
+                continue
+            out.append((v, self._extrapolate(road, v, times)))
+        for obj in getattr(road, "objects", []):
+            if np.linalg.norm(obj.position - ego.position) > self.params.look_range:
+                continue
+            still = np.tile([obj.position[0], obj.position[1], obj.heading], (len(times), 1))
+            out.append((obj, still))
+        return out
+
+    @staticmethod
+    def _extrapolate(road: Any, v: Any, times: np.ndarray) -> np.ndarray:
+        acc = float(v.action.get("acceleration", 0.0)) if isinstance(getattr(v, "action", None), dict) else 0.0
+        acc = max(acc, -6.0) if acc < 0 else 0.0  # braking persists; acceleration is not assumed
+        speed = max(v.speed, 0.0)
+        t_stop = speed / -acc if acc < 0 else np.inf
+        tt = np.minimum(times, t_stop)
+        ds = speed * tt + 0.5 * acc * tt**2
+        lane_index = v.lane_index
+        try:
+            lane = road.network.get_lane(lane_index)
+            s0, lat0 = lane.local_coordinates(v.position)
+            route = list(getattr(v, "route", None) or [lane_index])
+            if route[0][:2] != lane_index[:2]:
+                route = [lane_index] + route
+            # Lateral offset decays toward the lane centre, as the lane-keeping controller does.
+            target = getattr(v, "target_lane_index", lane_index)
+            out = np.empty((len(times), 3))
+            for k, d in enumerate(ds):
+                lat = lat0 * math.exp(-times[k])
+                pos, head = road.network.position_heading_along_route(route, s0 + d, lat, lane_index)
+                out[k] = (pos[0], pos[1], head)
+            if target != lane_index and target is not None and target[:2] == lane_index[:2]:
+                # A lane change in progress: the vehicle moves over to the target lane in ~2 s.
+                tlane = road.network.get_lane(target)
+                s_t, lat_t = tlane.local_coordinates(v.position)
+                for k, d in enumerate(ds):
+                    w = min(times[k] / 2.0, 1.0)
+                    pa = tlane.position(s_t + d, lat_t * (1 - w))
+                    out[k, :2] = (1 - w) * out[k, :2] + w * pa
+            return out
+        except (KeyError, IndexError, ValueError):
+            h = v.heading
+            dirv = np.array([math.cos(h), math.sin(h)])
+            pos = v.position[None, :] + ds[:, None] * dirv[None, :]
+            return np.concatenate([pos, np.full((len(times), 1), h)], axis=1)
+
+    def _rollout_ego(self, env: Any, plan: list[int], dt: float, frames_per_action: int) -> np.ndarray:
+        """The ego's own dynamics for a sequence of meta-actions: [S, 4] (x, y, heading, speed)."""
+        model = _EgoModel(env.vehicle).v
+        names = env.action_type.actions
+        road = env.road
+        saved_rng = road.np_random
+        road.np_random = self._rng
+        try:
+            states = []
+            for a in plan:
+                model.act(names[int(a)])
+                for _ in range(frames_per_action):
+                    model.act()
+                    model.step(dt)
+                    states.append((model.position[0], model.position[1], model.heading, model.speed))
+        finally:
+            road.np_random = saved_rng
+        return np.asarray(states)
+
+    def _clearance(self, env: Any, ego_traj: np.ndarray, others: list, times: np.ndarray, plan: list[int]) -> tuple[float, float]:
+        """(time of first predicted conflict or inf, minimal clearance [m]) of one ego rollout."""
+        p = self.params
+        ego = env.vehicle
+        changes_lane = plan[0] in (LANE_LEFT, LANE_RIGHT) or ego.lane_index != ego.target_lane_index
+        first_conflict = math.inf
+        min_clear = math.inf
+        eh0 = ego.heading
+        half_l, half_w = VEHICLE_LENGTH / 2, VEHICLE_WIDTH / 2
+        for v, traj in others:
+            dx0 = (v.position - ego.position) @ np.array([math.cos(eh0), math.sin(eh0)])
+            same_dir = abs(_wrap(v.heading - eh0)) < np.pi / 4
+            if dx0 < 0 and same_dir and not changes_lane and getattr(v, "lane_index", None) == ego.lane_index:
+                continue  # the follower in our lane is responsible for its own gap (it runs IDM)
+            oncoming = abs(_wrap(v.heading - eh0)) > 3 * np.pi / 4
+            crossing = not same_dir and not oncoming
+            rel = traj[:, :2] - ego_traj[:, :2]
+            eh = ego_traj[:, 2]
+            c, s = np.cos(eh), np.sin(eh)
+            dx = rel[:, 0] * c + rel[:, 1] * s
+            dy = -rel[:, 0] * s + rel[:, 1] * c
+            dh = traj[:, 2] - eh
+            ext_x = np.abs(np.cos(dh)) * half_l + np.abs(np.sin(dh)) * half_w
+            ext_y = np.abs(np.sin(dh)) * half_l + np.abs(np.cos(dh)) * half_w
+            length = getattr(v, "LENGTH", VEHICLE_LENGTH) / VEHICLE_LENGTH
+            gx = np.abs(dx) - (half_l + ext_x * length)
+            gy = np.abs(dy) - (half_w + ext_y)
+            mx = p.margin_long0 + p.margin_long_rate * times
+            my = p.margin_lat0 + p.margin_lat_rate * times
+            limit = len(times)
+            if oncoming and p.oncoming_horizon == 0 and not crossing:
+                pass
+            score = np.maximum(gx - mx, gy - my)[:limit]
+            bad = np.nonzero(score < 0)[0]
+            if bad.size:
+                first_conflict = min(first_conflict, float(times[bad[0]]))
+            min_clear = min(min_clear, float(score.min()))
+        return first_conflict, min_clear
+
+    def _evaluate(self, env: Any, action: int, others_cache: dict, dt: float, fpa: int, horizon: float) -> tuple[float, float]:
+        n_actions = max(1, int(round(horizon)))
+        n_steps = n_actions * fpa
+        times = dt * np.arange(1, n_steps + 1)
+        key = n_steps
+        if key not in others_cache:
+            others_cache[key] = self._others(env, times)
+        others = others_cache[key]
+        best = (-math.inf, -math.inf)
+        # The candidate is safe if some continuation (hold, or slow down) keeps it safe.
+        for cont in (IDLE, SLOWER):
+            plan = [action] + [cont] * (n_actions - 1)
+            traj = self._rollout_ego(env, plan, dt, fpa)
+            res = self._clearance(env, traj, others, times, plan)
+            if res > best:
+                best = res
+            if best[0] == math.inf:
+                break
+        return best
+
+    def act(self, env_unwrapped: Any) -> int:
+        env = env_unwrapped
+        avail = list(env.action_type.get_available_actions())
+        if env.vehicle is None or env.vehicle.crashed:
+            return IDLE if IDLE in avail else avail[0]
+        fpa = int(env.config["simulation_frequency"] // env.config["policy_frequency"])
+        dt = 1.0 / env.config["simulation_frequency"]
+        proposals = self._proposals(env, avail)
+        horizon = self.params.horizon
+        cache: dict = {}
+        results: dict[int, tuple[float, float]] = {}
+        for a in proposals:
+            results[a] = self._evaluate(env, a, cache, dt, fpa, horizon)
+            if results[a][0] == math.inf and self._extra_check(env, a, dt, fpa):
+                return a
+            if results[a][0] == math.inf:
+                results[a] = (horizon, results[a][1])  # safe short-term, unsafe over the long check
+        return max(proposals, key=lambda a: (results[a], -proposals.index(a)))
+
+    def _extra_check(self, env: Any, action: int, dt: float, fpa: int) -> bool:
+        """Long-horizon check against oncoming (two-way) or crossing (junction) traffic."""
+        p = self.params
+        horizon = max(p.oncoming_horizon, p.crossing_horizon)
+        if horizon <= p.horizon:
+            return True
+        ego = env.vehicle
+        if p.oncoming_horizon and action not in (LANE_LEFT,) and ego.target_lane_index[2] != 0:
+            return True  # only pulling out into / staying in the oncoming lane needs the long check
+        res = self._evaluate(env, action, {}, dt, fpa, horizon)
+        return res[0] == math.inf
+
+
+class LookaheadDemonstrator:
+    """Privileged search over action sequences on deep copies of the simulator."""
+
+    kind = "lookahead"
+
+    def __init__(self, scenario_name: str, seed: int | None = None, depth: int = 2, rollout: int = 2):
+        self.scenario = get_scenario(scenario_name)
+        self.rule = RuleDemonstrator(scenario_name, seed=seed)
+        self.depth = depth
+        self.rollout = rollout
+        self.seed = seed
+
+    def reset(self) -> None:
+        self.rule.reset()
+
+    def _simulate(self, env: Any, plan: list[int]) -> tuple[float, bool]:
+        sim = copy.deepcopy(env)
+        sim.np_random = np.random.default_rng(0 if self.seed is None else self.seed)
+        sim.road.np_random = sim.np_random
+        total, gamma = 0.0, 1.0
+        for a in plan:
+            avail = sim.action_type.get_available_actions()
+            a = a if a in avail else IDLE
+            sim.time += 1 / sim.config["policy_frequency"]
+            sim._simulate(a)
+            total += gamma * float(sim._reward(a))
+            gamma *= 0.9
+            if sim.vehicle.crashed:
+                return total, True
+        for _ in range(self.rollout):
+            a = self.rule.act(sim)
+            sim.time += 1 / sim.config["policy_frequency"]
+            sim._simulate(a)
+            total += gamma * float(sim._reward(a))
+            gamma *= 0.9
+            if sim.vehicle.crashed:
+                return total, True
+        return total, False
+
+    def act(self, env_unwrapped: Any) -> int:
+        env = env_unwrapped
+        avail = list(env.action_type.get_available_actions())
+        if env.vehicle is None or env.vehicle.crashed:
+            return IDLE if IDLE in avail else avail[0]
+        default = self.rule.act(env)
+        best_key, best_action = None, default
+        for first in avail:
+            value = -math.inf
+            for rest in itertools.product([IDLE, SLOWER, FASTER], repeat=self.depth - 1):
+                total, crashed = self._simulate(env, [first, *rest])
+                score = total - (100.0 if crashed else 0.0)
+                value = max(value, score)
+            key = (value, first == default)
+            if best_key is None or key > best_key:
+                best_key, best_action = key, first
+        return best_action
+
+
+def make_demonstrator(scenario_name: str, kind: str = "rule", seed: int | None = None) -> RuleDemonstrator | LookaheadDemonstrator:
+    """The demonstrator for `scenario_name`; `kind` is "rule" (default) or "lookahead"."""
+    get_scenario(scenario_name)  # ValueError naming the valid scenarios
+    if kind == "rule":
+        return RuleDemonstrator(scenario_name, seed=seed)
+    if kind == "lookahead":
+        return LookaheadDemonstrator(scenario_name, seed=seed)
+    raise ValueError(f"unknown demonstrator kind {kind!r}; expected 'rule' or 'lookahead'")
