@@ -1,0 +1,95 @@
+"""Model factory: a validated `expertad.ModelConfig` from a (Hydra) config plus observation shapes.
+
+The observation sizes of the config (history, bev_channels, ..., num_actions) are always taken
+from the observation shapes (the env's observation_spec or a dataset), so the same model config
+file works for any observation layout; everything else (sizes, ablation switches) comes from the
+config. `kind` selects Expert-ADS ("expert") or DenseADS ("dense").
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from torch import nn
+
+from policies.actor_critic import DEFAULT_OBS_SHAPES, key_name
+
+__all__ = ["model_config", "build_model", "model_kind_of", "obs_shapes_of_config", "config_obs_fields"]
+
+
+def _plain(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
+    if cfg is None:
+        return {}
+    try:  # omegaconf DictConfig -> plain dict (interpolations resolved)
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            return dict(OmegaConf.to_container(cfg, resolve=True))
+    except ImportError:  # pragma: no cover
+        pass
+    if hasattr(cfg, "to_dict"):
+        return dict(cfg.to_dict())
+    return dict(cfg)
+
+
+def model_kind_of(cfg: Mapping[str, Any] | None) -> str:
+    return _plain(cfg).get("kind", "expert")
+
+
+def config_obs_fields(obs_shapes: Mapping) -> dict[str, int]:
+    """ModelConfig observation fields implied by per-sample observation shapes."""
+    s = {key_name(k): tuple(v) for k, v in obs_shapes.items()}
+
+    def need(name: str, ndim: int) -> tuple:
+        if name not in s:
+            raise ValueError(f"observation lacks {name!r} (the model reads it)")
+        if len(s[name]) != ndim:
+            raise ValueError(f"observation {name!r} has shape {s[name]}, expected {ndim} dims "
+                             f"like {DEFAULT_OBS_SHAPES[tuple(name.split('.')) if '.' in name else name]}")
+        return s[name]
+
+    t, c, h, w = need("bev", 4)
+    k, t_agents, f_agents = need("agents", 3)
+    m, p, f_lane = need("map", 3)
+    t_ego, f_ego = need("ego", 2)
+    (n_cmd,) = need("nav.command", 1)
+    r, f_ref = need("nav.ref_points", 2)
+    (n_act,) = need("action_mask", 1)
+    if not t == t_agents == t_ego:
+        raise ValueError(f"history lengths disagree: bev T={t}, agents T={t_agents}, ego T={t_ego}")
+    return dict(history=t, bev_channels=c, bev_height=h, bev_width=w, num_agents=k, agent_features=f_agents,
+                num_lanes=m, lane_points=p, lane_features=f_lane, ego_features=f_ego, num_commands=n_cmd,
+                num_ref_points=r, ref_point_features=f_ref, num_actions=n_act)
+
+
+def obs_shapes_of_config(cfg) -> dict:
+    """Per-sample observation shapes a ModelConfig expects (keys as in policies.OBS_KEYS)."""
+    return {
+        "bev": (cfg.history, cfg.bev_channels, cfg.bev_height, cfg.bev_width),
+        "agents": (cfg.num_agents, cfg.history, cfg.agent_features),
+        "map": (cfg.num_lanes, cfg.lane_points, cfg.lane_features),
+        "ego": (cfg.history, cfg.ego_features),
+        ("nav", "command"): (cfg.num_commands,),
+        ("nav", "ref_points"): (cfg.num_ref_points, cfg.ref_point_features),
+        "action_mask": (cfg.num_actions,),
+    }
+
+
+def model_config(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | None = None):
+    """A validated expertad.ModelConfig (ValueError naming the field on bad values)."""
+    from expertad.config import ModelConfig
+
+    values = _plain(cfg)
+    values.setdefault("kind", "expert")
+    if obs_shapes is not None:
+        values.update(config_obs_fields(obs_shapes))
+    return ModelConfig.from_dict(values)
+
+
+def build_model(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | None = None) -> nn.Module:
+    """ExpertADS or DenseADS from a config (None -> default Expert-ADS) and observation shapes."""
+    import expertad
+
+    config = model_config(cfg, obs_shapes)
+    cls = expertad.ExpertADS if config.kind == "expert" else expertad.DenseADS
+    return cls(config)
