@@ -1,0 +1,172 @@
+"""Validated model configuration shared by Expert-ADS and DenseADS (stored in checkpoints as JSON)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["ModelConfig", "EXPERT_NAMES", "EXPERT_GROUPS"]
+
+# The eight sparse experts of the MoSE, in router-output order, and their attention patterns.
+EXPERT_NAMES = ("tracking", "mapping", "velocity", "yaw", "acceleration", "reference_point", "bev", "command")
+EXPERT_GROUPS = {
+    "environmental": ("tracking", "mapping"),  # block-wise attention
+    "ego_state": ("velocity", "yaw", "acceleration"),  # sliding-window attention
+    "navigation": ("reference_point", "bev", "command"),  # global top-k attention
+}
+GROUP_PATTERN = {"environmental": "block", "ego_state": "sliding", "navigation": "topk"}
+
+
+@dataclass
+class ModelConfig:
+    """Everything needed to rebuild a model. Observation sizes default to docs/CONTRACTS.md."""
+
+    kind: str = "expert"  # "expert" (Expert-ADS) | "dense" (DenseADS baseline)
+    # ---- observation (docs/CONTRACTS.md) ----
+    history: int = 4  # T frames
+    bev_channels: int = 4  # C
+    bev_height: int = 32  # H
+    bev_width: int = 32  # W
+    num_agents: int = 8  # K
+    agent_features: int = 7  # [present, x, y, vx, vy, cos h, sin h]
+    num_lanes: int = 6  # M
+    lane_points: int = 12  # P
+    lane_features: int = 5  # [valid, x, y, cos h, sin h]
+    ego_features: int = 6  # [speed, cos h, sin h, yaw rate, accel, lateral offset]
+    num_commands: int = 4
+    num_ref_points: int = 5  # R
+    ref_point_features: int = 3  # [valid, x, y]
+    num_actions: int = 5
+    num_waypoints: int = 3  # 1, 2, 3 s
+    # ---- sizes ----
+    d_model: int = 64
+    heads: int = 4
+    ffn_mult: int = 2
+    bev_hidden: int = 16  # first CNN stage width (second is 2x)
+    num_ego_embed: int = 2  # learnable embedding tokens of the ego query
+    planner_hidden: int = 128
+    planner_ego_status: bool = True  # planner also sees the current ego state + command (VAD's "ego status")
+    # ---- Perception Adapter ----
+    use_pa: bool = True
+    tau: int = 32  # soft top-tau channel mass
+    pa_epsilon: float = 0.05
+    pa_iters: int = 50
+    pa_mlp: bool = True
+    pa_residual: bool = True
+    # ---- MoSE ----
+    num_experts: int = 8
+    top_k: int = 4
+    use_router: bool = True  # False: all experts, softmax-weighted
+    noisy_gating: bool = True  # noise only in training mode (BC); PPO turns it off
+    noise_epsilon: float = 1e-2
+    sparse_attention: bool = True  # False: every expert uses dense attention
+    block_size: int = 8
+    window: int = 4
+    topk_keys: int = 8
+    # ---- heads ----
+    waypoint_scale: float = 20.0  # [m] per unit of the waypoint head's output
+    masked_logit: float = -1e9
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    # ------------------------------------------------------------------ validation
+    def validate(self) -> "ModelConfig":
+        def bad(name: str, expected: str) -> None:
+            raise ValueError(f"ModelConfig.{name}={getattr(self, name)!r}: expected {expected}")
+
+        if self.kind not in ("expert", "dense"):
+            bad("kind", "'expert' or 'dense'")
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.type in ("bool", bool) and not isinstance(v, bool):
+                bad(f.name, "a bool")
+            if f.type in ("int", int) and (isinstance(v, bool) or not isinstance(v, int)):
+                bad(f.name, "an int")
+            if f.type in ("float", float) and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                bad(f.name, "a number")
+        positive = ["history", "bev_channels", "bev_height", "bev_width", "num_agents", "agent_features",
+                    "num_lanes", "lane_points", "lane_features", "ego_features", "num_commands",
+                    "num_ref_points", "ref_point_features", "num_actions", "num_waypoints", "d_model",
+                    "heads", "ffn_mult", "bev_hidden", "num_ego_embed", "planner_hidden", "tau", "pa_iters",
+                    "num_experts", "top_k", "block_size", "topk_keys"]
+        for name in positive:
+            if getattr(self, name) <= 0:
+                bad(name, "a positive integer")
+        for name in ("pa_epsilon", "noise_epsilon", "waypoint_scale"):
+            if not getattr(self, name) > 0:
+                bad(name, "a positive number")
+        if self.window < 0:
+            bad("window", "an integer >= 0")
+        if self.d_model % self.heads:
+            bad("d_model", f"a multiple of heads={self.heads}")
+        if self.tau > self.d_model:
+            bad("tau", f"<= d_model={self.d_model} (the number of BEV channels to select)")
+        if self.num_experts != len(EXPERT_NAMES):
+            bad("num_experts", f"{len(EXPERT_NAMES)} (one per named expert: {', '.join(EXPERT_NAMES)})")
+        if self.top_k > self.num_experts:
+            bad("top_k", f"<= num_experts={self.num_experts}")
+        if self.bev_height % 4 or self.bev_width % 4:
+            bad("bev_height" if self.bev_height % 4 else "bev_width", "a multiple of 4 (two stride-2 convolutions)")
+        if self.agent_features < 7:
+            bad("agent_features", ">= 7 ([present, x, y, vx, vy, cos h, sin h])")
+        if self.lane_features < 5:
+            bad("lane_features", ">= 5 ([valid, x, y, cos h, sin h])")
+        if self.ego_features < 6:
+            bad("ego_features", ">= 6 ([speed, cos h, sin h, yaw rate, accel, lateral offset])")
+        if self.ref_point_features < 3:
+            bad("ref_point_features", ">= 3 ([valid, x, y])")
+        if not self.masked_logit < 0:
+            bad("masked_logit", "a negative number")
+        return self
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | "ModelConfig") -> "ModelConfig":
+        if isinstance(data, cls):
+            return cls(**data.to_dict())
+        if not isinstance(data, dict):
+            # accept mappings such as omegaconf DictConfig
+            try:
+                data = dict(data)
+            except TypeError as exc:
+                raise ValueError(f"ModelConfig.from_dict: expected a mapping, got {type(data).__name__}") from exc
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"ModelConfig: unknown field(s) {unknown}; known fields: {sorted(names)}")
+        values = dict(data)
+        # JSON / YAML round trips turn 2.0 into 2 and vice versa: coerce numbers to the field type
+        for f in dataclasses.fields(cls):
+            if f.name in values:
+                v = values[f.name]
+                if f.type in ("float", float) and isinstance(v, int) and not isinstance(v, bool):
+                    values[f.name] = float(v)
+                if f.type in ("int", int) and isinstance(v, float) and v.is_integer():
+                    values[f.name] = int(v)
+        return cls(**values)
+
+    @classmethod
+    def from_json(cls, text: str) -> "ModelConfig":
+        return cls.from_dict(json.loads(text))
+
+    def replace(self, **changes: Any) -> "ModelConfig":
+        return ModelConfig.from_dict({**self.to_dict(), **changes})
+
+    def expert_pattern(self, name: str) -> str:
+        """Attention pattern of a named expert (dense when sparse attention is switched off)."""
+        if not self.sparse_attention:
+            return "dense"
+        for group, members in EXPERT_GROUPS.items():
+            if name in members:
+                return GROUP_PATTERN[group]
+        raise KeyError(name)
+

@@ -1,0 +1,311 @@
+"""Pure functions of Expert-ADS: soft top-k, sparse attention, noisy top-k gate, switch loss.
+
+Each function implements one equation of the paper (ExpertAD, Jiang et al., AAAI 2026); the
+``nn.Module`` classes in :mod:`expertad.modules` are thin shells around them.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+
+__all__ = [
+    "soft_top_k",
+    "switch_loss",
+    "sparse_attention",
+    "query_key_centres",
+    "noisy_top_k_gate",
+    "GateOutput",
+    "routing_stats",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# Learned Adapter: soft top-tau (paper eq. lambda_)
+# --------------------------------------------------------------------------------------------
+def soft_top_k(scores: torch.Tensor, k: float, epsilon: float = 0.05, iters: int = 50,
+               tol: float = 1e-4) -> torch.Tensor:
+    r"""Entropy-regularised soft top-k over the last dimension (paper eq. ``lambda_``).
+
+    Solves, independently for every leading index,
+
+        λ* = argmax_λ  sᵀλ + ε Ω(λ)   s.t.  1ᵀλ = k,  λ ∈ [0, 1]^d,
+
+    with the (binary) entropy Ω(λ) = -Σ_i [λ_i log λ_i + (1-λ_i) log(1-λ_i)], the regulariser of
+    the soft top-k of Lei et al. 2023 ("Conditional Adapters"). The KKT conditions give the unique
+    solution λ_i = σ((s_i + b)/ε), where the dual variable b is the root of the strictly increasing
+    function h(b) = Σ_i σ((s_i + b)/ε) - k.  As ε → 0, λ tends to the hard top-k indicator.
+
+    **Solver.** The plain fixed-point iteration of the released code needs thousands of steps when
+    ε is small relative to the spread of the scores. Here b is found with a *safeguarded Newton*
+    method on h: the root is bracketed by
+    ``[-max(s) + ε·logit(k/d), -min(s) + ε·logit(k/d)]`` (at those ends every λ_i is ≤ resp. ≥ k/d),
+    each step takes the Newton update b - h/h' when it lands strictly inside the current bracket
+    and the bisection midpoint otherwise, and the bracket shrinks with the sign of h. Bisection
+    alone halves the bracket every step (50 steps shrink any score range by 2⁻⁵⁰), Newton makes the
+    end game quadratic, so the sum is within 1e-3·k after at most ``iters`` = 50 steps for any ε and
+    score scale (usually < 15; the loop stops early once ``|h| ≤ tol·k`` for every row).
+
+    **Gradient.** The solve runs without autograd. b(s) is then re-attached with its exact
+    implicit-function derivative: from h(b(s), s) = 0, ∂b/∂s_j = -g_j / Σ_i g_i with
+    g_i = λ_i(1-λ_i)/ε, so ``b = b* - Σ_j ĝ_j (s_j - ŝ_j) / Σ_j ĝ_j`` (hats = detached) has the value
+    b* and the right first derivative. Autograd through σ((s + b)/ε) then yields the exact Jacobian
+    diag(g) - g gᵀ / Σg of the solution map (checked with ``torch.autograd.gradcheck``).
+
+    Args:
+        scores: [..., d] selection scores s.
+        k: target mass τ, 0 < k ≤ d (k = d returns ones).
+        epsilon: entropy weight ε > 0.
+        iters: maximum solver steps.
+        tol: early-stop tolerance on |Σλ - k| relative to k.
+
+    Returns:
+        λ: [..., d] in [0, 1], summing to k along the last dimension.
+    """
+    if scores.dim() < 1 or scores.shape[-1] < 1:
+        raise ValueError(f"soft_top_k: scores must have a non-empty last dimension, got shape {tuple(scores.shape)}")
+    d = scores.shape[-1]
+    if not (0 < k <= d):
+        raise ValueError(f"soft_top_k: k={k} must satisfy 0 < k <= d={d}")
+    if not epsilon > 0:
+        raise ValueError(f"soft_top_k: epsilon={epsilon} must be > 0")
+    if k == d:
+        return torch.ones_like(scores)
+    k = float(k)
+    with torch.no_grad():
+        s = scores.detach()
+        shift = epsilon * math.log(k / (d - k))
+        lo = -s.amax(-1, keepdim=True) + shift  # [..., 1]  h(lo) <= 0
+        hi = -s.amin(-1, keepdim=True) + shift  # [..., 1]  h(hi) >= 0
+        b = 0.5 * (lo + hi)
+        for _ in range(iters):
+            lam = torch.sigmoid((s + b) / epsilon)
+            h = lam.sum(-1, keepdim=True) - k
+            if bool((h.abs() <= tol * k).all()):
+                break
+            # shrink the bracket with the sign of h (h is increasing in b)
+            lo = torch.where(h < 0, b, lo)
+            hi = torch.where(h > 0, b, hi)
+            dh = (lam * (1.0 - lam)).sum(-1, keepdim=True) / epsilon
+            newton = b - h / dh.clamp_min(torch.finfo(s.dtype).tiny)
+            inside = (newton > lo) & (newton < hi) & (dh > 0)
+            b = torch.where(inside, newton, 0.5 * (lo + hi))
+        lam = torch.sigmoid((s + b) / epsilon)
+        g = lam * (1.0 - lam) / epsilon  # [..., d]
+        g_sum = g.sum(-1, keepdim=True).clamp_min(torch.finfo(s.dtype).tiny)
+    if scores.requires_grad:
+        # value b*, derivative db/ds = -g / Σg (implicit function theorem)
+        b = b - (g * (scores - s)).sum(-1, keepdim=True) / g_sum
+    return torch.sigmoid((scores + b) / epsilon)
+
+
+# --------------------------------------------------------------------------------------------
+# Switch loss (paper eq. switch loss)
+# --------------------------------------------------------------------------------------------
+def switch_loss(router_probs: torch.Tensor, expert_mask: torch.Tensor) -> torch.Tensor:
+    r"""Load-balancing loss L_switch = N · Σ_i f_i · P_i (paper eq. ``switch loss``, Fedus et al.).
+
+    Args:
+        router_probs: [B, N] routing probabilities softmax(g(x)) per sample.
+        expert_mask: [B, N] 1 where the expert was selected for the sample (top-k), else 0.
+
+    f_i is the share of the batch's routing assignments that went to expert i
+    (mask.sum(0) / mask.sum(), so that Σ f_i = 1 for any top-k) and P_i = mean_b router_probs[b, i].
+    Under uniform routing (P_i = f_i = 1/N) the loss is exactly 1; when the router collapses onto
+    the same experts it grows up to N/k. Gradients flow through P (f is a count).
+    """
+    if router_probs.shape != expert_mask.shape or router_probs.dim() != 2:
+        raise ValueError(f"switch_loss: router_probs {tuple(router_probs.shape)} and expert_mask "
+                         f"{tuple(expert_mask.shape)} must both be [B, N]")
+    n = router_probs.shape[-1]
+    mask = expert_mask.detach().to(router_probs.dtype)
+    f = mask.sum(0) / mask.sum().clamp_min(1.0)  # [N]
+    p = router_probs.mean(0)  # [N]
+    return n * (f * p).sum()
+
+
+# --------------------------------------------------------------------------------------------
+# Sparse attention (paper eq. sparse attention)
+# --------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=256)
+def _centres_cpu(lq: int, lk: int) -> torch.Tensor:
+    i = torch.arange(lq, dtype=torch.float64)
+    return ((i + 0.5) * lk / lq).floor().clamp_(0, lk - 1).long()
+
+
+def query_key_centres(lq: int, lk: int, device=None) -> torch.Tensor:
+    """Key position c(i) = floor((i + 0.5)·Lk/Lq) that query i is centred on, [Lq] int64.
+
+    With equal lengths c(i) = i; otherwise the queries are spread evenly over the key sequence
+    (query i covers the i-th of Lq equal slices of the keys and sits at that slice's centre).
+    """
+    c = _centres_cpu(lq, lk)
+    return c if device is None else c.to(device)
+
+
+@functools.lru_cache(maxsize=256)
+def _sliding_index_cpu(lq: int, lk: int, window: int) -> tuple[torch.Tensor, torch.Tensor]:
+    c = _centres_cpu(lq, lk)
+    offs = torch.arange(-window, window + 1)
+    pos = c[:, None] + offs[None, :]  # [Lq, 2w+1]
+    valid = (pos >= 0) & (pos < lk)
+    return c, valid
+
+
+def _block_attention(q, k, v, m: int, scale: float):
+    # q [B,H,Lq,dh], k/v [B,H,Lk,dh]; C_i = {j : floor(j/m) = floor(c(i)/m)}
+    bsz, heads, lq, dh = q.shape
+    lk = k.shape[2]
+    nb = -(-lk // m)
+    pad = nb * m - lk
+    if pad:
+        k = F.pad(k, (0, 0, 0, pad))
+        v = F.pad(v, (0, 0, 0, pad))
+    kb = k.view(bsz, heads, nb, m, dh)  # [B,H,nb,m,dh]
+    vb = v.view(bsz, heads, nb, m, dh)
+    key_valid = (torch.arange(nb * m, device=q.device) < lk).view(nb, m)  # [nb, m]
+    if lq == lk:
+        # same blocking for queries and keys: nb independent [m x m] attentions
+        qb = F.pad(q, (0, 0, 0, pad)).view(bsz, heads, nb, m, dh)
+        scores = torch.matmul(qb, kb.transpose(-1, -2)) * scale  # [B,H,nb,m,m]
+        if pad:
+            scores = scores.masked_fill(~key_valid[:, None, :], float("-inf"))
+        out = torch.matmul(scores.softmax(-1), vb)  # [B,H,nb,m,dh]
+        return out.reshape(bsz, heads, nb * m, dh)[:, :, :lq]
+    # lengths differ: each query gathers the key block that holds its centre c(i)
+    blk = torch.div(query_key_centres(lq, lk, q.device), m, rounding_mode="floor")  # [Lq]
+    kq = kb[:, :, blk]  # [B,H,Lq,m,dh]
+    vq = vb[:, :, blk]
+    scores = torch.einsum("bhqd,bhqmd->bhqm", q, kq) * scale  # [B,H,Lq,m]
+    if pad:
+        scores = scores.masked_fill(~key_valid[blk], float("-inf"))
+    return torch.einsum("bhqm,bhqmd->bhqd", scores.softmax(-1), vq)
+
+
+def _sliding_attention(q, k, v, w: int, scale: float):
+    # C_i = [c(i) - w, c(i) + w] ∩ [0, Lk): banded computation via unfold
+    bsz, heads, lq, dh = q.shape
+    lk = k.shape[2]
+    centres, valid = _sliding_index_cpu(lq, lk, w)
+    centres, valid = centres.to(q.device), valid.to(q.device)
+    kp = F.pad(k, (0, 0, w, w)).unfold(2, 2 * w + 1, 1)  # [B,H,Lk,dh,2w+1] (view)
+    vp = F.pad(v, (0, 0, w, w)).unfold(2, 2 * w + 1, 1)
+    if lq != lk:
+        kp = kp[:, :, centres]  # [B,H,Lq,dh,2w+1]
+        vp = vp[:, :, centres]
+    scores = torch.einsum("bhqd,bhqds->bhqs", q, kp) * scale  # [B,H,Lq,2w+1]
+    scores = scores.masked_fill(~valid, float("-inf"))
+    return torch.einsum("bhqs,bhqds->bhqd", scores.softmax(-1), vp)
+
+
+def _topk_attention(q, k, v, topk: int, scale: float):
+    # C_i = {j : K_j in Top_k(Q_i K^T)}: needs all scores, saves only the softmax/value work
+    scores = torch.matmul(q, k.transpose(-1, -2)) * scale  # [B,H,Lq,Lk]
+    if topk >= scores.shape[-1]:
+        return torch.matmul(scores.softmax(-1), v)
+    vals, idx = scores.topk(topk, dim=-1)  # [B,H,Lq,k]
+    attn = torch.zeros_like(scores).scatter(-1, idx, vals.softmax(-1))
+    return torch.matmul(attn, v)
+
+
+def sparse_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, pattern: str, *,
+                     block_size: int | None = None, window: int | None = None,
+                     topk: int | None = None) -> torch.Tensor:
+    r"""MHCA(Q, K, V)_i = Σ_{j∈C_i} softmax_j(Q_i K_jᵀ/√d_k) V_j (paper eq. ``sparse attention``).
+
+    Args:
+        q: [B, heads, Lq, d_head]; k, v: [B, heads, Lk, d_head].
+        pattern: the set C_i:
+            ``"block"``   C_i = {j : ⌊j/m⌋ = ⌊c(i)/m⌋}, m = ``block_size`` (Environmental experts);
+            ``"sliding"`` C_i = [c(i) - w, c(i) + w] ∩ [0, Lk), w = ``window`` (Ego-state experts);
+            ``"topk"``    C_i = the ``topk`` keys with the largest Q_i K_jᵀ (Navigation experts);
+            ``"dense"``   C_i = all keys.
+        Query→key mapping: c(i) = ⌊(i + ½)·Lk/Lq⌋ (:func:`query_key_centres`), i.e. c(i) = i when
+        Lq = Lk, and otherwise the query sits at the centre of the i-th of Lq equal slices of keys.
+
+    Block and sliding really skip the work outside C_i: keys are reshaped into blocks (or unfolded
+    into bands of 2w+1), so scores cost O(Lq·m) / O(Lq·(2w+1)) instead of O(Lq·Lk). Top-k needs the
+    full score matrix to rank the keys.
+
+    Returns:
+        [B, heads, Lq, d_head].
+    """
+    if q.dim() != 4 or k.shape != v.shape or k.dim() != 4 or q.shape[:2] != k.shape[:2] or q.shape[-1] != k.shape[-1]:
+        raise ValueError(f"sparse_attention: expected q [B,h,Lq,d], k=v [B,h,Lk,d]; got q {tuple(q.shape)}, "
+                         f"k {tuple(k.shape)}, v {tuple(v.shape)}")
+    scale = 1.0 / math.sqrt(q.shape[-1])
+    if pattern == "dense":
+        return torch.matmul(torch.matmul(q, k.transpose(-1, -2)).mul_(scale).softmax(-1), v)
+    if pattern == "block":
+        if not block_size or block_size < 1:
+            raise ValueError(f"sparse_attention: pattern 'block' needs block_size >= 1, got {block_size}")
+        return _block_attention(q, k, v, int(block_size), scale)
+    if pattern == "sliding":
+        if window is None or window < 0:
+            raise ValueError(f"sparse_attention: pattern 'sliding' needs window >= 0, got {window}")
+        return _sliding_attention(q, k, v, int(window), scale)
+    if pattern == "topk":
+        if not topk or topk < 1:
+            raise ValueError(f"sparse_attention: pattern 'topk' needs topk >= 1, got {topk}")
+        return _topk_attention(q, k, v, int(topk), scale)
+    raise ValueError(f"sparse_attention: unknown pattern {pattern!r}; expected 'block', 'sliding', 'topk' or 'dense'")
+
+
+# --------------------------------------------------------------------------------------------
+# Router: noisy top-k gate (paper eqs. gating, Router)
+# --------------------------------------------------------------------------------------------
+class GateOutput(NamedTuple):
+    logits: torch.Tensor  # [B, N] g(x) as used (noisy while training with noise on)
+    probs: torch.Tensor  # [B, N] softmax(g(x))
+    topk_idx: torch.Tensor  # [B, k] selected experts, by decreasing probability
+    topk_weights: torch.Tensor  # [B, k] R(x) of the selected experts
+    weights: torch.Tensor  # [B, N] R(x) scattered, 0 where not selected
+    mask: torch.Tensor  # [B, N] 1.0 where selected
+    stats: dict  # routing statistics, see routing_stats()
+
+
+def routing_stats(probs: torch.Tensor, mask: torch.Tensor) -> dict:
+    """Routing statistics of one batch: ``load`` [N] share of assignments per expert,
+    ``entropy`` [B] entropy of each sample's routing distribution (nats), ``mean_entropy`` [],
+    ``unused_experts`` [N] bool (no sample routed to it) and ``num_unused`` []."""
+    with torch.no_grad():
+        m = mask.to(probs.dtype)
+        load = m.sum(0) / m.sum().clamp_min(1.0)
+        entropy = -(probs * probs.clamp_min(1e-12).log()).sum(-1)
+        unused = m.sum(0) == 0
+    return {"load": load, "entropy": entropy, "mean_entropy": entropy.mean(),
+            "unused_experts": unused, "num_unused": unused.sum()}
+
+
+def noisy_top_k_gate(x: torch.Tensor, w_gate: torch.Tensor, w_noise: torch.Tensor | None, k: int, *,
+                     training: bool, noise: bool = True, noise_epsilon: float = 1e-2,
+                     generator: torch.Generator | None = None) -> GateOutput:
+    r"""Noisy top-k gating of Shazeer et al. 2017 (paper eqs. ``gating`` and ``Router``).
+
+        g(x) = x·W_gate + η·(softplus(x·W_noise) + ε),  η ~ N(0, 1),
+        R(x) = TopK(softmax(g(x)), k).
+
+    The noise term is added only when ``training`` **and** ``noise`` are both true (and
+    ``w_noise`` is given); otherwise routing is deterministic. As in the paper the selected weights
+    are the softmax probabilities themselves (not renormalised over the k experts).
+
+    Args:
+        x: [B, d] router input; w_gate, w_noise: [d, N]; k: experts per sample (1 ≤ k ≤ N).
+    """
+    n = w_gate.shape[-1]
+    if not 1 <= k <= n:
+        raise ValueError(f"noisy_top_k_gate: k={k} must be in [1, {n}]")
+    logits = x @ w_gate  # [B, N]
+    if training and noise and w_noise is not None:
+        sigma = F.softplus(x @ w_noise) + noise_epsilon
+        eta = torch.randn(logits.shape, dtype=logits.dtype, device=logits.device, generator=generator)
+        logits = logits + eta * sigma
+    probs = logits.softmax(-1)
+    topk_weights, topk_idx = probs.topk(k, dim=-1)  # [B, k]
+    weights = torch.zeros_like(probs).scatter(-1, topk_idx, topk_weights)
+    mask = torch.zeros_like(probs).scatter(-1, topk_idx, 1.0)
+    return GateOutput(logits, probs, topk_idx, topk_weights, weights, mask, routing_stats(probs, mask))

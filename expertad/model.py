@@ -1,0 +1,168 @@
+"""Expert-ADS (Perception Adapter + Mixture of Sparse Experts) and the DenseADS baseline.
+
+Both read the observation TensorDict of docs/CONTRACTS.md and write ``logits`` [B,5],
+``waypoints`` [B,3,2] and ``state_value`` [B,1]; Expert-ADS also writes ``router_logits``,
+``router_probs``, ``expert_mask``, ``expert_weights`` [B,8] and ``routing_entropy`` [B].
+Any leading batch shape is accepted (flattened internally, restored on output).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn as nn
+
+from .config import EXPERT_NAMES, ModelConfig
+from .modules import (BEVEncoder, CrossAttention, MixtureOfSparseExperts, PerceptionAdapter, PlannerHead,
+                      QueryTransformer, ValueHead, modality_token_features, modality_tokens, _ffn)
+
+__all__ = ["ExpertADS", "DenseADS", "build_model", "num_params", "OBS_KEYS", "ROUTING_KEYS"]
+
+OBS_KEYS = ("bev", "agents", "map", "ego", ("nav", "command"), ("nav", "ref_points"), "action_mask")
+ROUTING_KEYS = ("router_logits", "router_probs", "expert_mask", "expert_weights", "routing_entropy")
+
+
+class _Base(nn.Module):
+    """Shared trunk: BEV encoder, tracking / mapping transformers, ego query, heads."""
+
+    in_keys = list(OBS_KEYS)
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        self.bev_encoder = BEVEncoder(cfg)
+        self.tracking = QueryTransformer(cfg.history * cfg.agent_features, cfg)  # agent query [B, K, d]
+        self.mapping = QueryTransformer(cfg.lane_points * cfg.lane_features, cfg)  # map query [B, M, d]
+        self.ego_embed = nn.Parameter(torch.randn(cfg.num_ego_embed, d) * 0.02)  # learnable embedding
+        self.planner = PlannerHead(cfg)
+        self.value = ValueHead(cfg)
+
+    # ------------------------------------------------------------------ input handling
+    def _read(self, td) -> tuple[dict[str, torch.Tensor], torch.Size]:
+        cfg = self.cfg
+        expected = {
+            "bev": (cfg.history, cfg.bev_channels, cfg.bev_height, cfg.bev_width),
+            "agents": (cfg.num_agents, cfg.history, cfg.agent_features),
+            "map": (cfg.num_lanes, cfg.lane_points, cfg.lane_features),
+            "ego": (cfg.history, cfg.ego_features),
+            ("nav", "command"): (cfg.num_commands,),
+            ("nav", "ref_points"): (cfg.num_ref_points, cfg.ref_point_features),
+            "action_mask": (cfg.num_actions,),
+        }
+        bev = td.get("bev", None)
+        if bev is None:
+            raise KeyError("observation has no 'bev' entry")
+        batch_shape = bev.shape[: bev.dim() - 4]
+        obs = {}
+        dtype = next(self.parameters()).dtype
+        for key, shape in expected.items():
+            value = td.get(key, None)
+            if value is None:
+                raise KeyError(f"observation is missing {key!r} (expected shape [*batch, {', '.join(map(str, shape))}])")
+            if tuple(value.shape) != tuple(batch_shape) + shape:
+                raise ValueError(f"observation {key!r} has shape {tuple(value.shape)}; expected "
+                                 f"{tuple(batch_shape) + shape} (batch {tuple(batch_shape)})")
+            value = value.reshape((-1,) + shape)
+            name = key[1] if isinstance(key, tuple) else key
+            obs[name] = value.bool() if name == "action_mask" else value.to(dtype)
+        return obs, batch_shape
+
+    def _write(self, td, batch_shape, outputs: dict[str, torch.Tensor]):
+        for key, value in outputs.items():
+            td.set(key, value.reshape(tuple(batch_shape) + tuple(value.shape[1:])))
+        return td
+
+    def _queries(self, obs, bev_track, bev_map) -> torch.Tensor:
+        b = obs["agents"].shape[0]
+        agents = obs["agents"].flatten(2)  # [B, K, T·F]
+        agents = agents * agents.new_tensor(  # metres / m/s to O(1)
+            [1, 1 / 50, 1 / 50, 1 / 20, 1 / 20, 1, 1] + [1] * (self.cfg.agent_features - 7)).repeat(self.cfg.history)
+        lanes = obs["map"] * obs["map"].new_tensor([1, 1 / 50, 1 / 50, 1, 1] + [1] * (self.cfg.lane_features - 5))
+        agent_q = self.tracking(agents, bev_track)  # [B, K, d]
+        map_q = self.mapping(lanes.flatten(2), bev_map)  # [B, M, d]
+        return torch.cat([agent_q, map_q, self.ego_embed.expand(b, -1, -1)], 1)  # F_ego [B, L, d]
+
+    def _heads(self, feats, obs) -> dict[str, torch.Tensor]:
+        logits, waypoints = self.planner(feats, obs["ego"], obs["command"], obs["action_mask"])
+        value = self.value(feats, obs["ego"], obs["command"])
+        return {"logits": logits, "waypoints": waypoints, "state_value": value}
+
+    def set_router_noise(self, enabled: bool) -> "_Base":
+        """Switch router noise on/off (off for PPO: deterministic routing). No-op for DenseADS."""
+        return self
+
+    def forward(self, td):
+        obs, batch_shape = self._read(td)
+        return self._write(td, batch_shape, self.forward_tensors(obs))
+
+    def forward_tensors(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+
+class ExpertADS(_Base):
+    """Expert-ADS: BEV encoder -> Perception Adapter -> tracking / mapping transformers -> ego query
+    -> Mixture of Sparse Experts (router + 8 sparse experts) -> planner / value heads."""
+
+    out_keys = ["logits", "waypoints", "state_value", *ROUTING_KEYS]
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg)
+        self.adapter = PerceptionAdapter(cfg) if cfg.use_pa else None
+        self.mose = MixtureOfSparseExperts(cfg)
+
+    def set_router_noise(self, enabled: bool) -> "ExpertADS":
+        self.mose.noise_enabled = bool(enabled)
+        return self
+
+    def forward_tensors(self, obs):
+        bev = self.bev_encoder(obs["bev"])  # [B, N, d]
+        bev_track, bev_map = self.adapter(bev) if self.adapter is not None else (bev, bev)
+        f_ego = self._queries(obs, bev_track, bev_map)  # [B, L, d]
+        tokens = modality_tokens(obs, bev)
+        f_motion, gate = self.mose(f_ego, tokens)  # [B, L, d]
+        out = self._heads(f_ego + f_motion, obs)
+        out.update(router_logits=gate.logits, router_probs=gate.probs, expert_mask=gate.mask,
+                   expert_weights=gate.weights, routing_entropy=gate.stats["entropy"])
+        return out
+
+
+class DenseADS(_Base):
+    """DenseADS baseline: same encoder, tracking / mapping transformers and planner head, no
+    Perception Adapter, and one dense attention prediction block in which the ego query attends to
+    the concatenation of all eight modality token sets (each embedded by FC + LayerNorm)."""
+
+    out_keys = ["logits", "waypoints", "state_value"]
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__(cfg)
+        d = cfg.d_model
+        feats = modality_token_features(cfg)
+        self.embeds = nn.ModuleDict({n: nn.Sequential(nn.Linear(feats[n], d), nn.LayerNorm(d)) for n in EXPERT_NAMES})
+        self.query_norm = nn.LayerNorm(d)
+        self.attn = CrossAttention(d, cfg.heads, "dense")
+        self.ffn_norm = nn.LayerNorm(d)
+        self.ffn = _ffn(d, cfg.ffn_mult)
+
+    def forward_tensors(self, obs):
+        bev = self.bev_encoder(obs["bev"])
+        f_ego = self._queries(obs, bev, bev)
+        tokens = modality_tokens(obs, bev)
+        context = torch.cat([self.embeds[n](tokens[n]) for n in EXPERT_NAMES], 1)  # [B, ΣLm, d]
+        h = f_ego + self.attn(self.query_norm(f_ego), context)
+        h = h + self.ffn(self.ffn_norm(h))
+        return self._heads(h, obs)
+
+
+def build_model(cfg: ModelConfig | dict[str, Any], **overrides: Any) -> ExpertADS | DenseADS:
+    """Build ``ExpertADS`` (kind="expert") or ``DenseADS`` (kind="dense") from a config or dict."""
+    cfg = ModelConfig.from_dict(cfg if isinstance(cfg, dict) else cfg.to_dict())
+    if overrides:
+        cfg = cfg.replace(**overrides)
+    return ExpertADS(cfg) if cfg.kind == "expert" else DenseADS(cfg)
+
+
+def num_params(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+

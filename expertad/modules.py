@@ -1,0 +1,338 @@
+"""Building blocks of Expert-ADS / DenseADS: BEV encoder, Perception Adapter, query transformers,
+sparse experts, the Mixture of Sparse Experts (MoSE) and the planner / value heads."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from .config import EXPERT_NAMES, ModelConfig
+from .functional import GateOutput, noisy_top_k_gate, routing_stats, soft_top_k, sparse_attention
+
+__all__ = [
+    "BEVEncoder", "PerceptionAdapter", "QueryTransformer", "CrossAttention", "SparseExpert",
+    "MixtureOfSparseExperts", "PlannerHead", "ValueHead", "modality_tokens", "modality_token_features",
+]
+
+
+def _ffn(d: int, mult: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(d, mult * d), nn.GELU(), nn.Linear(mult * d, d))
+
+
+# --------------------------------------------------------------------------------------------
+class BEVEncoder(nn.Module):
+    """Small CNN over the BEV raster history: [B, T, C, H, W] -> BEV tokens [B, H/4·W/4, d].
+
+    Each frame goes through the same two stride-2 convolutions; the per-frame features are
+    normalised and pooled over time (the paper's frame-agnostic BEV~), then projected to d and
+    given a learned position embedding (row-major cells, row 0 = rear, col 0 = left)."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        h = cfg.bev_hidden
+        self.conv1 = nn.Conv2d(cfg.bev_channels, h, 3, stride=2, padding=1)
+        self.conv2 = nn.Conv2d(h, 2 * h, 3, stride=2, padding=1)
+        self.norm = nn.LayerNorm(2 * h)
+        self.proj = nn.Linear(2 * h, cfg.d_model)
+        self.num_tokens = (cfg.bev_height // 4) * (cfg.bev_width // 4)
+        self.pos = nn.Parameter(torch.randn(self.num_tokens, cfg.d_model) * 0.02)
+
+    def forward(self, bev: torch.Tensor) -> torch.Tensor:
+        b, t = bev.shape[:2]
+        x = F.relu(self.conv1(bev.flatten(0, 1)))  # [B·T, h, H/2, W/2]
+        x = F.relu(self.conv2(x))  # [B·T, 2h, H/4, W/4]
+        x = x.flatten(2).transpose(1, 2).reshape(b, t, self.num_tokens, -1)  # [B, T, N, 2h]
+        x = self.norm(x).mean(1)  # [B, N, 2h]  normalise, pool over time
+        return self.proj(x) + self.pos  # [B, N, d]
+
+
+# --------------------------------------------------------------------------------------------
+class PerceptionAdapter(nn.Module):
+    """Learned Adapter + Alignment Layer for each perception task (paper eqs. q1, lambda_, bev:output).
+
+        s_t = (1/HW) Σ_ij BEV~_:,ij ⊙ w_t           (q1)         [B, d]
+        λ_t = soft_top_k(s_t, τ, ε)                  (lambda_)    [B, d] in [0,1], Σ = τ
+        F_align,t = MLP_t(BEV ⊙ λ_t) + BEV           (bev:output) [B, N, d]
+
+    ``pa_mlp=False`` drops the MLP (F = BEV⊙λ + BEV), ``pa_residual=False`` drops the residual
+    (F = MLP(BEV⊙λ)), the paper's PA ablation."""
+
+    tasks = ("tracking", "mapping")
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        d = cfg.d_model
+        self.tau, self.epsilon, self.iters = cfg.tau, cfg.pa_epsilon, cfg.pa_iters
+        self.use_mlp, self.use_residual = cfg.pa_mlp, cfg.pa_residual
+        self.task_weights = nn.Parameter(1.0 + 0.5 * torch.randn(len(self.tasks), d))  # w_t  [2, d]
+        self.mlps = nn.ModuleList(
+            nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, d)) if cfg.pa_mlp else nn.Identity()
+            for _ in self.tasks)
+
+    def selection(self, bev: torch.Tensor) -> torch.Tensor:
+        """λ for every task: [B, 2, d]."""
+        pooled = F.layer_norm(bev, bev.shape[-1:]).mean(1)  # [B, d]  mean_ij BEV~
+        scores = pooled[:, None, :] * self.task_weights  # [B, 2, d]  (q1)
+        return soft_top_k(scores, self.tau, self.epsilon, self.iters)  # both tasks in one solve
+
+    def forward(self, bev: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        lam = self.selection(bev)  # [B, 2, d]
+        out = []
+        for t, mlp in enumerate(self.mlps):
+            selected = bev * lam[:, t, None, :]  # BEV ⊙ λ_t  [B, N, d]
+            aligned = mlp(selected)
+            out.append(aligned + bev if self.use_residual else aligned)
+        return tuple(out)
+
+
+# --------------------------------------------------------------------------------------------
+class CrossAttention(nn.Module):
+    """Multi-head cross attention with the sparse patterns of :func:`sparse_attention`."""
+
+    def __init__(self, d: int, heads: int, pattern: str = "dense", *, block_size=None, window=None, topk=None):
+        super().__init__()
+        self.heads, self.pattern = heads, pattern
+        self.kw = {"block_size": block_size, "window": window, "topk": topk}
+        self.q_proj = nn.Linear(d, d)
+        self.kv_proj = nn.Linear(d, 2 * d)
+        self.o_proj = nn.Linear(d, d)
+
+    def forward(self, query: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        b, lq, d = query.shape
+        lk = context.shape[1]
+        h = self.heads
+        q = self.q_proj(query).view(b, lq, h, d // h).transpose(1, 2)  # [b, h, Lq, dh]
+        k, v = self.kv_proj(context).view(b, lk, 2, h, d // h).permute(2, 0, 3, 1, 4)  # [b, h, Lk, dh] each
+        out = sparse_attention(q, k, v, self.pattern, **self.kw)  # [b, h, Lq, dh]
+        return self.o_proj(out.transpose(1, 2).reshape(b, lq, d))
+
+
+class QueryTransformer(nn.Module):
+    """Tracking / mapping transformer: object tokens (agents with their history, or lane
+    polylines, flattened and embedded) cross-attend to their task's aligned BEV, then an FFN.
+    [B, n, in_features] x [B, N, d] -> queries [B, n, d]."""
+
+    def __init__(self, in_features: int, cfg: ModelConfig):
+        super().__init__()
+        d = cfg.d_model
+        self.embed = nn.Sequential(nn.Linear(in_features, d), nn.LayerNorm(d))
+        self.norm_q = nn.LayerNorm(d)
+        self.attn = CrossAttention(d, cfg.heads)
+        self.norm_f = nn.LayerNorm(d)
+        self.ffn = _ffn(d, cfg.ffn_mult)
+
+    def forward(self, objects: torch.Tensor, bev: torch.Tensor) -> torch.Tensor:
+        x = self.embed(objects)
+        x = x + self.attn(self.norm_q(x), bev)
+        return x + self.ffn(self.norm_f(x))
+
+
+# --------------------------------------------------------------------------------------------
+# Modality tokens of the eight experts (no weights: plain rearrangements of the observation)
+# --------------------------------------------------------------------------------------------
+def modality_token_features(cfg: ModelConfig) -> dict[str, int]:
+    """Feature width of every expert's raw modality tokens."""
+    return {"tracking": cfg.agent_features + 1, "mapping": cfg.lane_features + 1, "velocity": 6, "yaw": 6,
+            "acceleration": 6, "reference_point": 6, "bev": cfg.d_model, "command": cfg.d_model + cfg.num_commands}
+
+
+def modality_tokens(obs: dict[str, torch.Tensor], bev_tokens: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Raw token sequences of every expert's modality, [B, L_m, F_m] each (lengths with defaults).
+
+    tracking        K·T = 32 agent states [present, x/50, y/50, vx/20, vy/20, cos, sin, t]
+    mapping         M·P = 72 lane points  [valid, x/50, y/50, cos, sin, p]
+    velocity        T + K·T = 36 time steps, ego track first then each agent's:
+                    [is_ego, present, vx/20, vy/20, accel/5 (ego), t]
+    yaw             same layout: [is_ego, present, cos h, sin h, yaw rate (ego), t]
+    acceleration    same layout: [is_ego, present, Δvx/5, Δvy/5 (per step), accel/5 | lateral offset, t]
+    reference_point R + M·P = 77: route points then lane points [is_ref, valid, x/50, y/50, cos, sin]
+    bev             H/4·W/4 = 64 BEV encoder tokens (before the Perception Adapter)
+    command         the BEV tokens with the command one-hot appended (command-conditioned scene)
+    """
+    agents, lanes, ego = obs["agents"], obs["map"], obs["ego"]
+    b, k, t, _ = agents.shape
+    dev, dt = agents.device, agents.dtype
+    tfeat = torch.linspace(0.0, 1.0, t, device=dev, dtype=dt)  # [T]  t-3..t
+    a_scale = torch.ones(agents.shape[-1], device=dev, dtype=dt)
+    a_scale[1:3], a_scale[3:5] = 1 / 50, 1 / 20
+    a = agents * a_scale  # [B, K, T, Fa]
+    present = a[..., 0]
+    tracking = torch.cat([a, tfeat.expand(b, k, t)[..., None]], -1).flatten(1, 2)  # [B, K·T, Fa+1]
+
+    m, p = lanes.shape[1:3]
+    l_scale = torch.ones(lanes.shape[-1], device=dev, dtype=dt)
+    l_scale[1:3] = 1 / 50
+    ln = lanes * l_scale
+    pfeat = torch.linspace(0.0, 1.0, p, device=dev, dtype=dt).expand(b, m, p)[..., None]
+    mapping = torch.cat([ln, pfeat], -1).flatten(1, 2)  # [B, M·P, Fl+1]
+
+    one = torch.ones_like(ego[..., 0])  # [B, T]
+    speed, cos_h, sin_h, yaw_rate, accel, lat = (ego[..., i] for i in range(6))
+    a_zero = torch.zeros_like(present)  # [B, K, T]
+    tb, ta = tfeat.expand(b, t), tfeat.expand(b, k, t)
+
+    def track(ego_cols, agent_cols):  # ego [B,T,F], agents [B,K,T,F] -> [B, T + K·T, F]
+        return torch.cat([torch.stack(ego_cols, -1), torch.stack(agent_cols, -1).flatten(1, 2)], 1)
+
+    velocity = track([one, one, speed * cos_h / 20, speed * sin_h / 20, accel / 5, tb],
+                     [a_zero, present, a[..., 3], a[..., 4], a_zero, ta])
+    yaw = track([one, one, cos_h, sin_h, yaw_rate, tb], [a_zero, present, a[..., 5], a[..., 6], a_zero, ta])
+    dv = torch.diff(agents[..., 3:5], dim=2, prepend=agents[..., :1, 3:5]) / 5  # [B, K, T, 2] per step
+    acceleration = track([one, one, accel / 5, speed / 20, lat, tb],
+                         [a_zero, present, dv[..., 0], dv[..., 1], a_zero, ta])
+
+    ref = obs["ref_points"]  # [B, R, Fr]
+    ref_tok = torch.cat([torch.ones_like(ref[..., :1]), ref[..., :1], ref[..., 1:3] / 50,
+                         torch.zeros_like(ref[..., :2])], -1)  # [B, R, 6]
+    lane_tok = torch.cat([torch.zeros_like(ln[..., :1]), ln[..., :5]], -1).flatten(1, 2)  # [B, M·P, 6]
+    reference_point = torch.cat([ref_tok, lane_tok], 1)
+
+    command = obs["command"]  # [B, Nc]
+    command_tok = torch.cat([bev_tokens, command[:, None, :].expand(-1, bev_tokens.shape[1], -1)], -1)
+    return {"tracking": tracking, "mapping": mapping, "velocity": velocity, "yaw": yaw,
+            "acceleration": acceleration, "reference_point": reference_point, "bev": bev_tokens,
+            "command": command_tok}
+
+
+# --------------------------------------------------------------------------------------------
+class SparseExpert(nn.Module):
+    """One sparse expert (paper eq. interaction): its modality embedding F_expert = Norm(FC(x))
+    refined by a token MLP, fused with the ego query by sparse MHCA(F_ego, F_expert, F_expert),
+    then an FFN. Returns the expert's update F̄_expert [b, L, d] (residual branch only; the MoSE
+    adds the weighted sum of the updates to F_ego)."""
+
+    def __init__(self, name: str, in_features: int, cfg: ModelConfig):
+        super().__init__()
+        d = cfg.d_model
+        self.name = name
+        self.pattern = cfg.expert_pattern(name)
+        self.embed = nn.Linear(in_features, d)
+        self.modality_norm = nn.LayerNorm(d)  # modality-specific normalisation
+        self.token_norm = nn.LayerNorm(d)
+        self.token_mlp = _ffn(d, cfg.ffn_mult)
+        self.query_norm = nn.LayerNorm(d)
+        self.attn = CrossAttention(d, cfg.heads, self.pattern, block_size=cfg.block_size, window=cfg.window,
+                                   topk=cfg.topk_keys)
+        self.ffn_norm = nn.LayerNorm(d)
+        self.ffn = _ffn(d, cfg.ffn_mult)
+
+    def forward(self, f_ego: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+        x = self.modality_norm(self.embed(tokens))  # F_expert [b, Lm, d]
+        x = x + self.token_mlp(self.token_norm(x))
+        h = self.attn(self.query_norm(f_ego), x)  # MHCA(F_ego, F_expert, F_expert)  [b, L, d]
+        return h + self.ffn(self.ffn_norm(f_ego + h))
+
+
+class MixtureOfSparseExperts(nn.Module):
+    """Router + eight sparse experts with real sparse dispatch (paper eqs. gating, Router, MoE).
+
+        F_motion = Σ_{i ∈ TopK} R(F_ego)_i · F̄_expert_i
+
+    Per sample only its top-k experts run: samples are grouped by expert, gathered with
+    ``index_select``, run through that expert, weighted and scatter-added back (``index_add``).
+    With ``use_router=False`` every expert runs on every sample, weighted by softmax(x·W_gate).
+    The router input is LayerNorm(mean_L F_ego) [B, d]."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        d, n = cfg.d_model, cfg.num_experts
+        feats = modality_token_features(cfg)
+        self.experts = nn.ModuleDict({name: SparseExpert(name, feats[name], cfg) for name in EXPERT_NAMES})
+        self.router_norm = nn.LayerNorm(d)
+        self.w_gate = nn.Parameter(torch.randn(d, n) / math.sqrt(d))
+        self.w_noise = nn.Parameter(torch.zeros(d, n))
+        self.top_k, self.use_router = cfg.top_k, cfg.use_router
+        self.noise_enabled = cfg.noisy_gating
+        self.noise_epsilon = cfg.noise_epsilon
+
+    def gate(self, f_ego: torch.Tensor) -> GateOutput:
+        x = self.router_norm(f_ego.mean(1))  # [B, d]
+        if self.use_router:
+            return noisy_top_k_gate(x, self.w_gate, self.w_noise, self.top_k, training=self.training,
+                                    noise=self.noise_enabled, noise_epsilon=self.noise_epsilon)
+        logits = x @ self.w_gate
+        probs = logits.softmax(-1)
+        mask = torch.ones_like(probs)
+        idx = torch.arange(probs.shape[-1], device=probs.device).expand_as(probs)
+        return GateOutput(logits, probs, idx, probs, probs, mask, routing_stats(probs, mask))
+
+    def forward(self, f_ego: torch.Tensor, tokens: dict[str, torch.Tensor]) -> tuple[torch.Tensor, GateOutput]:
+        gate = self.gate(f_ego)
+        bsz = f_ego.shape[0]
+        out = torch.zeros_like(f_ego)  # F_motion [B, L, d]
+        counts = gate.mask.sum(0).long().tolist()  # samples per expert
+        # (expert, sample) pairs, sorted by expert then sample
+        samples = gate.mask.t().nonzero()[:, 1]
+        start = 0
+        for e, (name, expert) in enumerate(self.experts.items()):
+            cnt = counts[e]
+            if cnt == 0:
+                continue
+            if cnt == bsz:  # everyone: no gather needed
+                y = expert(f_ego, tokens[name]) * gate.weights[:, e, None, None]
+                out = out + y
+            else:
+                idx = samples[start:start + cnt]  # [cnt]
+                y = expert(f_ego.index_select(0, idx), tokens[name].index_select(0, idx))
+                y = y * gate.weights.index_select(0, idx)[:, e, None, None]
+                out = out.index_add(0, idx, y)
+            start += cnt
+        return out, gate
+
+
+# --------------------------------------------------------------------------------------------
+class _Pool(nn.Module):
+    """[B, L, d] (+ ego status) -> [B, 2d (+d)]: mean and max over the query tokens."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        d = cfg.d_model
+        self.norm = nn.LayerNorm(d)
+        self.ego_status = (nn.Linear(cfg.ego_features + cfg.num_commands, d)
+                           if cfg.planner_ego_status else None)
+        self.out_features = 3 * d if cfg.planner_ego_status else 2 * d
+
+    def forward(self, feats: torch.Tensor, ego: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
+        h = self.norm(feats)
+        parts = [h.mean(1), h.amax(1)]
+        if self.ego_status is not None:
+            status = torch.cat([ego[:, -1] * ego.new_tensor([1 / 20, 1, 1, 1, 1 / 5, 1] + [1] * (ego.shape[-1] - 6)),
+                                command], -1)
+            parts.append(self.ego_status(status))
+        return torch.cat(parts, -1)
+
+
+class PlannerHead(nn.Module):
+    """Planning module: logits over the 5 meta-actions (unavailable ones set to ``masked_logit``)
+    and ego waypoints [B, n_wp, 2] in metres at 1/2/3 s."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.pool = _Pool(cfg)
+        hid = cfg.planner_hidden
+        self.trunk = nn.Sequential(nn.Linear(self.pool.out_features, hid), nn.GELU(), nn.Linear(hid, hid), nn.GELU())
+        self.logits = nn.Linear(hid, cfg.num_actions)
+        self.waypoints = nn.Linear(hid, 2 * cfg.num_waypoints)
+        self.scale, self.masked_logit, self.n_wp = cfg.waypoint_scale, cfg.masked_logit, cfg.num_waypoints
+
+    def forward(self, feats, ego, command, action_mask):
+        h = self.trunk(self.pool(feats, ego, command))
+        logits = self.logits(h).masked_fill(~action_mask, self.masked_logit)  # [B, 5]
+        waypoints = self.waypoints(h).view(-1, self.n_wp, 2) * self.scale  # [B, 3, 2]
+        return logits, waypoints
+
+
+class ValueHead(nn.Module):
+    """State value V(s) [B, 1] for PPO, from the same features as the planner."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.pool = _Pool(cfg)
+        hid = cfg.planner_hidden
+        self.net = nn.Sequential(nn.Linear(self.pool.out_features, hid), nn.GELU(), nn.Linear(hid, 1))
+
+    def forward(self, feats, ego, command):
+        return self.net(self.pool(feats, ego, command))
