@@ -1,0 +1,378 @@
+"""`make_env`: a registered scenario as a TorchRL env with the structured observation and episode facts.
+
+Layers, inside out:
+1. the highway-env env, configured from the registry (+ user overrides), with a near-free observation type
+   (we build our own observation from the road state, so highway-env's is never used);
+2. `ScenarioWrapper` (gymnasium): structured observation, the unified 5-action space with its mask,
+   scripted events (emergency brake), episode facts and the optional demonstrator label;
+3. torchrl's `GymWrapper` with `FactsReader` (torchrl's default info reader crashes on highway-env's
+   Python floats/bools, and we want exact dtypes/specs for the facts);
+4. transforms: InitTracker, StepCounter, CollisionPenalty, RewardSum.
+
+Masked actions: sending an action whose `action_mask` entry is False executes IDLE (keep lane and target
+speed) instead; it never turns into another manoeuvre.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import GymWrapper, TransformedEnv
+from torchrl.envs.gym_like import BaseInfoDictReader
+
+from envs.events import LeadBrakeEvent
+from envs.observation import (
+    ACCEL_CLIP,
+    LATERAL_OFFSET_CLIP,
+    N_ACTIONS,
+    POSITION_CLIP,
+    SPEED_CLIP,
+    VELOCITY_CLIP,
+    YAW_RATE_CLIP,
+    ObservationBuilder,
+    ObservationConfig,
+)
+from envs.scenarios import Scenario, get_scenario
+from envs.transforms import make_transforms
+
+ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
+LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(N_ACTIONS)
+
+# highway-env computes this observation in O(1): an empty attribute dict.
+_CHEAP_OBSERVATION = {"type": "AttributesObservation", "attributes": []}
+# intersection-v0's arrival test uses 25 m into the exit lane; we use the same for the roundabout.
+ARRIVAL_DISTANCE = 25.0  # [m]
+FACTS_KEY = "expertad"
+
+
+# ---------------------------------------------------------------------------------------------- config
+def default_config_keys(env_id: str) -> list[str]:
+    """The highway-env config keys of `env_id` (its class's `default_config()`)."""
+    import highway_env  # noqa: F401  (registers the ids)
+
+    spec = gym.spec(env_id)
+    creator = gym.envs.registration.load_env_creator(spec.entry_point)
+    return sorted(creator.default_config())
+
+
+def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The highway-env config of `scenario` with `overrides` applied; ValueError on unknown keys."""
+    overrides = dict(overrides or {})
+    valid = default_config_keys(scenario.env_id)
+    unknown = sorted(k for k in overrides if k not in valid)
+    if unknown:
+        raise ValueError(
+            f"unknown highway-env config key(s) {unknown} for scenario {scenario.name!r} ({scenario.env_id}); "
+            f"valid keys: {', '.join(valid)}"
+        )
+    if "observation" in overrides:
+        raise ValueError("the 'observation' config key cannot be overridden: it is built by envs.observation; "
+                         "pass obs_config=ObservationConfig(...) instead")
+    config = _merge(scenario.full_config(), overrides)
+    action = config.get("action", {})
+    if action.get("type") != "DiscreteMetaAction" or not action.get("lateral", True) or not action.get("longitudinal", True):
+        raise ValueError(f"action config must stay a lateral+longitudinal DiscreteMetaAction, got {action!r}")
+    config["observation"] = dict(_CHEAP_OBSERVATION)
+    return config
+
+
+def make_raw_env(name: str, overrides: dict[str, Any] | None = None) -> gym.Env:
+    """The bare highway-env env of a scenario (with the cheap observation); the benchmark's baseline."""
+    import highway_env  # noqa: F401  (gymnasium 1.4 does not load its plugin entry point)
+
+    scenario = get_scenario(name)
+    config = scenario_config(scenario, overrides)
+    return gym.make(scenario.env_id, config=config, disable_env_checker=True)
+
+
+# ---------------------------------------------------------------------------------------------- wrapper
+def _box(low: list[float], high: list[float], shape: tuple[int, ...]) -> spaces.Box:
+    """Box whose last axis has per-feature bounds."""
+    lo = np.broadcast_to(np.asarray(low, dtype=np.float32), shape).copy()
+    hi = np.broadcast_to(np.asarray(high, dtype=np.float32), shape).copy()
+    return spaces.Box(lo, hi, shape=shape, dtype=np.float32)
+
+
+def observation_space(config: ObservationConfig) -> spaces.Dict:
+    s = config.shapes
+    p, v = POSITION_CLIP, VELOCITY_CLIP
+    return spaces.Dict(
+        {
+            "bev": spaces.Box(-1.0, 1.0, shape=s["bev"], dtype=np.float32),
+            "agents": _box([0, -p, -p, -v, -v, -1, -1], [1, p, p, v, v, 1, 1], s["agents"]),
+            "map": _box([0, -p, -p, -1, -1], [1, p, p, 1, 1], s["map"]),
+            "ego": _box(
+                [-SPEED_CLIP, -1, -1, -YAW_RATE_CLIP, -ACCEL_CLIP, -LATERAL_OFFSET_CLIP],
+                [SPEED_CLIP, 1, 1, YAW_RATE_CLIP, ACCEL_CLIP, LATERAL_OFFSET_CLIP],
+                s["ego"],
+            ),
+            "nav": spaces.Dict(
+                {
+                    "command": spaces.Box(0.0, 1.0, shape=s[("nav", "command")], dtype=np.float32),
+                    "ref_points": _box([0, -p, -p], [1, p, p], s[("nav", "ref_points")]),
+                }
+            ),
+        }
+    )
+
+
+def facts_spec(config: ObservationConfig, expert_labels: bool) -> Composite:
+    """Specs of the non-observation keys the wrapper writes at reset and every step."""
+    K = config.agents_count
+    spec = Composite(
+        action_mask=Categorical(2, shape=(N_ACTIONS,), dtype=torch.bool),
+        crashed=Categorical(2, shape=(1,), dtype=torch.bool),
+        on_road=Categorical(2, shape=(1,), dtype=torch.bool),
+        arrived=Categorical(2, shape=(1,), dtype=torch.bool),
+        speed=Unbounded(shape=(1,), dtype=torch.float32),  # [m/s]
+        route_progress=Bounded(0.0, 1.0, shape=(1,), dtype=torch.float32),
+        ego_world=Unbounded(shape=(3,), dtype=torch.float32),  # x m, y m, heading rad
+        agents_world=Unbounded(shape=(K, 3), dtype=torch.float32),
+        agent_ids=Unbounded(shape=(K,), dtype=torch.int64),
+    )
+    if expert_labels:
+        spec["expert_action"] = Categorical(N_ACTIONS, shape=(), dtype=torch.int64)
+    return spec
+
+
+class ScenarioWrapper(gym.Wrapper):
+    """Structured observation, unified masked action space, events and episode facts of one scenario.
+
+    The facts (see `facts_spec`) travel in `info[FACTS_KEY]` as numpy arrays with their final dtypes.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        scenario: Scenario,
+        obs_config: ObservationConfig | None = None,
+        demonstrator: Any = None,
+    ) -> None:
+        super().__init__(env)
+        self.scenario = scenario
+        self.obs_config = obs_config or ObservationConfig()
+        self.builder = ObservationBuilder(self.obs_config)
+        self.event = LeadBrakeEvent() if scenario.lead_brake else None
+        self.demonstrator = demonstrator
+        self.observation_space = observation_space(self.obs_config)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.action_mask = np.ones(N_ACTIONS, dtype=bool)
+        self.executed_action = IDLE
+        self._route_lengths: np.ndarray = np.zeros(1)
+        self._route_index = 0
+        self._progress = 0.0
+        self._exit_x = (0.0, 1.0)
+
+    # -------------------------------------------------------------------- gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if self.event is not None and (seed is not None or not hasattr(self, "_event_seeded")):
+            self.event.seed(seed)
+            self._event_seeded = True
+        _, info = self.env.reset(seed=seed, options=options)
+        env = self.env.unwrapped
+        obs = self.builder.reset(env)
+        if self.event is not None:
+            self.event.reset(env)
+        self._reset_progress(env)
+        if self.demonstrator is not None:
+            self.demonstrator.reset()
+        return self._finish(env, obs, truncated=False)
+
+    def step(self, action):
+        action = int(action)
+        if not 0 <= action < N_ACTIONS:
+            raise ValueError(f"action must be in 0..{N_ACTIONS - 1} ({', '.join(ACTION_NAMES)}), got {action}")
+        env = self.env.unwrapped
+        # A masked action is executed as IDLE, never as a different manoeuvre.
+        self.executed_action = action if self.action_mask[action] else IDLE
+        if self.event is not None:
+            self.event.before_step(env)
+        _, reward, terminated, truncated, _ = self.env.step(self.executed_action)
+        obs = self.builder.build(env)
+        obs, info = self._finish(env, obs, truncated=bool(truncated))
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    # -------------------------------------------------------------------- helpers
+    def available_actions(self, env: Any) -> np.ndarray:
+        mask = np.zeros(N_ACTIONS, dtype=bool)
+        mask[list(env.action_type.get_available_actions())] = True
+        if not self.scenario.lane_changes:
+            mask[[LANE_LEFT, LANE_RIGHT]] = False
+        mask[IDLE] = True
+        return mask
+
+    def _finish(self, env: Any, obs: dict[str, Any], truncated: bool):
+        self.action_mask = self.available_actions(env)
+        ego = env.vehicle
+        arrived = self._arrived(env, truncated)
+        facts = {
+            "action_mask": self.action_mask.copy(),
+            "crashed": np.array([bool(ego.crashed)]),
+            "on_road": np.array([bool(ego.on_road)]),
+            "arrived": np.array([arrived]),
+            "speed": np.array([ego.speed], dtype=np.float32),
+            "route_progress": np.array([self._route_progress(env, arrived)], dtype=np.float32),
+            "ego_world": obs.pop("ego_world"),
+            "agents_world": obs.pop("agents_world"),
+            "agent_ids": obs.pop("agent_ids"),
+        }
+        if self.demonstrator is not None:
+            facts["expert_action"] = np.asarray(int(self.demonstrator.act(env)), dtype=np.int64)
+        return obs, {FACTS_KEY: facts}
+
+    def _reset_progress(self, env: Any) -> None:
+        network = env.road.network
+        route = self.builder.route
+        self._route_lengths = np.array([network.get_lane(i).length for i in route], dtype=np.float64)
+        self._route_lengths[-1] = min(self._route_lengths[-1], ARRIVAL_DISTANCE) if len(route) > 1 else self._route_lengths[-1]
+        self._route_index = 0
+        self._progress = 0.0
+        self._route_start = 0.0
+        if self.scenario.goal_kind == "arrival":
+            # measure from where the ego starts, so that every episode starts at progress 0
+            self._route_start = float(np.clip(env.vehicle.lane.local_coordinates(env.vehicle.position)[0], 0.0, self._route_lengths[0]))
+        if self.scenario.goal_kind == "exit":
+            start = float(env.vehicle.position[0])
+            try:
+                end = float(network.get_lane(("2", "exit", 0)).position(0.0, 0.0)[0])
+            except (KeyError, IndexError):
+                end = start + 1.0
+            self._exit_x = (start, max(end, start + 1.0))
+
+    def _arrived(self, env: Any, truncated: bool) -> bool:
+        ego = env.vehicle
+        kind = self.scenario.goal_kind
+        if kind == "duration":
+            # goal = survive the whole episode
+            return bool(truncated and not ego.crashed and env.time >= env.config["duration"])
+        if kind == "exit":
+            index = tuple(ego.lane_index)
+            return index[:2] == ("2", "exit") or index == ("1", "2", env.config["lanes_count"])
+        if hasattr(env, "has_arrived"):  # intersection-v0
+            return bool(env.has_arrived(ego))
+        route = self.builder.route
+        if len(route) < 2:
+            return False
+        if tuple(ego.lane_index[:2]) != tuple(route[-1][:2]):
+            return False
+        s = ego.lane.local_coordinates(ego.position)[0]
+        return bool(s >= min(ARRIVAL_DISTANCE, ego.lane.length - 1e-3))
+
+    def _route_progress(self, env: Any, arrived: bool) -> float:
+        kind = self.scenario.goal_kind
+        if arrived and kind != "duration":
+            self._progress = 1.0
+        elif kind == "duration":
+            self._progress = min(1.0, float(env.time) / float(env.config["duration"]))
+        elif kind == "exit":
+            start, end = self._exit_x
+            self._progress = max(self._progress, float(np.clip((env.vehicle.position[0] - start) / (end - start), 0, 1)))
+        else:
+            route = self.builder.route
+            ego = env.vehicle
+            key = tuple(ego.lane_index[:2])
+            for i in range(self._route_index, len(route)):
+                if tuple(route[i][:2]) == key:
+                    self._route_index = i
+                    break
+            else:
+                return self._progress  # off the planned route: keep the progress made so far
+            s = float(np.clip(ego.lane.local_coordinates(ego.position)[0], 0.0, self._route_lengths[self._route_index]))
+            done = float(self._route_lengths[: self._route_index].sum()) + s - self._route_start
+            total = float(self._route_lengths.sum()) - self._route_start
+            self._progress = max(self._progress, min(1.0, done / max(total, 1e-6)))
+        return self._progress
+
+
+# ---------------------------------------------------------------------------------------------- torchrl
+class FactsReader(BaseInfoDictReader):
+    """Copies `info[FACTS_KEY]` (numpy arrays with final dtypes) into the TensorDict; ignores the rest."""
+
+    def __init__(self, spec: Composite) -> None:
+        self._spec = spec
+
+    def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
+        facts = info_dict.get(FACTS_KEY)
+        if facts is None:
+            return tensordict
+        for key, value in facts.items():
+            tensordict.set(key, torch.from_numpy(np.ascontiguousarray(value)))
+        return tensordict
+
+    @property
+    def info_spec(self) -> Composite:
+        return self._spec
+
+
+def _make_demonstrator(name: str, demonstrator: Any, seed: int | None) -> Any:
+    if not isinstance(demonstrator, str):
+        if not (hasattr(demonstrator, "act") and hasattr(demonstrator, "reset")):
+            raise ValueError(f"demonstrator must be a kind name or an object with reset() and act(env), got {demonstrator!r}")
+        return demonstrator
+    from envs.demonstrator import make_demonstrator  # lazy: envs.demonstrator imports this module's package
+
+    return make_demonstrator(name, kind=demonstrator, seed=seed)
+
+
+def make_env(
+    name: str,
+    *,
+    seed: int | None = None,
+    overrides: dict[str, Any] | None = None,
+    collision_penalty: float = 1.0,
+    expert_labels: bool = False,
+    demonstrator: Any = "rule",
+    obs_config: ObservationConfig | dict[str, Any] | None = None,
+    **kw: Any,
+) -> TransformedEnv:
+    """Scenario `name` as a TorchRL env (docs/CONTRACTS.md keys).
+
+    seed: seeds highway-env (and the scenario's scripted events) through `env.set_seed`.
+    overrides: highway-env config keys on top of the scenario's (ValueError listing the valid keys).
+    collision_penalty: subtracted from the reward on the crash step (reward units).
+    expert_labels: write the demonstrator's action `expert_action` (int64 []) at every reset/step.
+    demonstrator: the kind passed to `envs.demonstrator.make_demonstrator`, or an object with
+        `reset()` and `act(env_unwrapped) -> int`.
+    obs_config: `ObservationConfig` or a dict of its fields.
+    kw: forwarded to torchrl's `GymWrapper` (e.g. `device`).
+    """
+    scenario = get_scenario(name)
+    if isinstance(obs_config, dict):
+        obs_config = ObservationConfig(**obs_config)
+    obs_config = obs_config or ObservationConfig()
+    raw = make_raw_env(name, overrides)
+    demo = _make_demonstrator(name, demonstrator, seed) if expert_labels else None
+    wrapped = ScenarioWrapper(raw, scenario, obs_config, demonstrator=demo)
+    base = GymWrapper(wrapped, categorical_action_encoding=True, **kw)
+    base.set_info_dict_reader(FactsReader(facts_spec(obs_config, expert_labels)))
+    env = TransformedEnv(base, make_transforms(collision_penalty))
+    if seed is not None:
+        env.set_seed(int(seed))
+    return env
+
+
+def env_factory(name: str, **kwargs: Any) -> TransformedEnv:
+    """Worker-side factory for multi-process collectors: one torch thread, then `make_env`.
+
+    Use `functools.partial(env_factory, name, seed=..., ...)` (picklable).
+    """
+    torch.set_num_threads(1)
+    return make_env(name, **kwargs)

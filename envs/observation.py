@@ -1,0 +1,538 @@
+"""The structured observation (docs/CONTRACTS.md, "Observation"), built from highway-env's road state.
+
+Everything is expressed in the *current ego frame*: origin at the ego's centre, x forward, y to the
+driver's left, metres. highway-env's world frame draws y downwards (lane 0 is the leftmost lane and
+has the smallest y), so the driver's left is the world's clockwise side; the ego frame here is the
+mirror image that makes "y left" true on screen. Relative headings follow the same convention:
+positive = pointing to the ego's left.
+
+Cost: lane centre-lines are static within an episode, so they are sampled once per reset (world frame,
+every `lane_sample_spacing` m) and bucketed into square tiles; each step only gathers the tiles near the
+ego and transforms/rasterises with numpy. `ObservationBuilder.build` is the only per-step entry point.
+
+Fields (float32, shapes with the default `ObservationConfig`):
+
+- `bev` [T=4, C=4, H=32, W=32]: rows = ego x from -16 m (row 0, rear) to +48 m in 2 m cells, cols = ego y
+  from +16 m (col 0, left) to -16 m in 1 m cells. Channels: 0 occupancy {0, 1} of other vehicles' and
+  obstacles' footprints; 1 relative longitudinal velocity (v_other - v_ego, ego x axis) / 20 m/s clipped
+  to [-1, 1] on occupied cells; 2 the same for the lateral (ego y) component; 3 drivable area {0, 1}
+  (within half a lane width of a lane centre-line). Every frame t-3..t is drawn in the current ego frame.
+- `agents` [K=8, T=4, F=7]: the K nearest other vehicles at t (sorted by distance), over frames t-3..t:
+  [present {0, 1}, x m, y m, vx m/s, vy m/s, cos h, sin h] in the current ego frame (v is the agent's own
+  velocity expressed in ego axes, not relative). x, y clipped to [-100, 100] m, v to [-50, 50] m/s.
+  Absent rows (no vehicle, or the vehicle was not there in that frame) are all zero.
+- `map` [M=6, P=12, F=5]: the M lanes nearest the ego (within `map_radius` m); per lane P centre-line
+  points every 5 m from -10 m to +45 m along the lane, measured from the ego's projection onto it:
+  [valid {0, 1}, x m, y m, cos h, sin h]; x, y clipped to [-100, 100] m. Points beyond a lane's ends and
+  missing lanes are all zero.
+- `ego` [T=4, F=6]: [speed m/s in [-40, 40], cos h, sin h (heading relative to the current heading),
+  yaw rate rad/s in [-pi, pi] (per policy step), acceleration m/s² in [-20, 20] (speed change per policy
+  step), lateral offset from the lane centre m in [-10, 10] (positive = left of centre)].
+- `nav`: `command` [4] one-hot (0 follow lane, 1 turn left, 2 turn right, 3 go straight — decided by the
+  heading change between the ego's lane and the end of its planned route; routes only exist in the
+  intersection and roundabout); `ref_points` [R=5, 3]: [valid {0, 1}, x m, y m] on the route ahead at
+  10, 20, ..., 50 m (following the ego's target lane, then its planned route), clipped to [-100, 100] m.
+
+Besides the observation, `build` returns world-frame facts the episode bookkeeping needs:
+`ego_world` [3] (x m, y m, heading rad), `agents_world` [K, 3] (x, y, heading of the agents in `agents`
+slot order, zeros where absent) and `agent_ids` [K] int64 (stable per-vehicle id within an episode, -1
+where absent).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+N_ACTIONS = 5
+BEV_CHANNELS = 4
+AGENT_FEATURES = 7
+MAP_FEATURES = 5
+EGO_FEATURES = 6
+N_COMMANDS = 4
+REF_FEATURES = 3
+
+COMMAND_FOLLOW, COMMAND_LEFT, COMMAND_RIGHT, COMMAND_STRAIGHT = range(N_COMMANDS)
+
+# Documented value ranges (also used as the observation spec bounds).
+POSITION_CLIP = 100.0  # [m]
+VELOCITY_CLIP = 50.0  # [m/s]
+SPEED_CLIP = 40.0  # [m/s], highway-env's Vehicle.MAX_SPEED
+YAW_RATE_CLIP = math.pi  # [rad/s]: a wrapped heading change over one 1 s policy step
+ACCEL_CLIP = 20.0  # [m/s²]
+LATERAL_OFFSET_CLIP = 10.0  # [m]
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """Sizes and resolutions of the structured observation (defaults = docs/CONTRACTS.md)."""
+
+    history: int = 4  # T: frames t-T+1..t, one policy step apart
+    bev_rows: int = 32  # H
+    bev_cols: int = 32  # W
+    bev_x_range: tuple[float, float] = (-16.0, 48.0)  # [m] ego x of row 0's rear edge, last row's front edge
+    bev_y_range: tuple[float, float] = (16.0, -16.0)  # [m] ego y of col 0's left edge, last col's right edge
+    bev_velocity_scale: float = 20.0  # [m/s] relative velocity divisor before clipping to [-1, 1]
+    agents_count: int = 8  # K
+    map_lanes: int = 6  # M
+    map_points: int = 12  # P
+    map_start: float = -10.0  # [m] along the lane from the ego's projection
+    map_spacing: float = 5.0  # [m]
+    ref_points: int = 5  # R
+    ref_spacing: float = 10.0  # [m] first reference point and the spacing between them
+    lane_sample_spacing: float = 1.0  # [m] cached centre-line resolution
+    map_radius: float = 60.0  # [m] lanes and vehicles farther than this from the ego are not drawn
+    tile_size: float = 50.0  # [m] spatial bucket of the lane-sample cache
+
+    def __post_init__(self) -> None:
+        for name in ("history", "bev_rows", "bev_cols", "agents_count", "map_lanes", "map_points", "ref_points"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"ObservationConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("bev_velocity_scale", "map_spacing", "ref_spacing", "lane_sample_spacing", "map_radius", "tile_size"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"ObservationConfig.{name} must be > 0, got {getattr(self, name)!r}")
+
+    @property
+    def shapes(self) -> dict[Any, tuple[int, ...]]:
+        """Key -> shape of every observation field (nested keys as tuples)."""
+        return {
+            "bev": (self.history, BEV_CHANNELS, self.bev_rows, self.bev_cols),
+            "agents": (self.agents_count, self.history, AGENT_FEATURES),
+            "map": (self.map_lanes, self.map_points, MAP_FEATURES),
+            "ego": (self.history, EGO_FEATURES),
+            ("nav", "command"): (N_COMMANDS,),
+            ("nav", "ref_points"): (self.ref_points, REF_FEATURES),
+        }
+
+
+def wrap_to_pi(angle: np.ndarray | float) -> np.ndarray | float:
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+class EgoFrame:
+    """World (highway-env, y drawn downwards) -> ego frame (x forward, y left) for one ego pose."""
+
+    def __init__(self, x: float, y: float, heading: float) -> None:
+        self.origin = np.array([x, y], dtype=np.float64)
+        self.heading = float(heading)
+        self.cos, self.sin = math.cos(heading), math.sin(heading)
+
+    def points(self, xy: np.ndarray) -> np.ndarray:
+        """[..., 2] world positions [m] -> [..., 2] ego-frame positions [m]."""
+        dx = xy[..., 0] - self.origin[0]
+        dy = xy[..., 1] - self.origin[1]
+        return np.stack((dx * self.cos + dy * self.sin, dx * self.sin - dy * self.cos), axis=-1)
+
+    def vectors(self, vxy: np.ndarray) -> np.ndarray:
+        """[..., 2] world vectors (e.g. velocities [m/s]) -> ego-frame vectors."""
+        vx, vy = vxy[..., 0], vxy[..., 1]
+        return np.stack((vx * self.cos + vy * self.sin, vx * self.sin - vy * self.cos), axis=-1)
+
+    def headings(self, heading: np.ndarray) -> np.ndarray:
+        """World headings [rad] -> headings relative to the ego, positive = to the ego's left."""
+        return -wrap_to_pi(np.asarray(heading) - self.heading)
+
+
+def _sample_lane(lane: Any, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre-line world positions [n, 2] (m) and headings [n] (rad) of `lane` at longitudinal `s` (m)."""
+    from highway_env.road.lane import CircularLane, SineLane, StraightLane
+
+    if isinstance(lane, SineLane):
+        lateral = lane.amplitude * np.sin(lane.pulsation * s + lane.phase)
+        xy = lane.start + s[:, None] * lane.direction + lateral[:, None] * lane.direction_lateral
+        heading = lane.heading + np.arctan(lane.amplitude * lane.pulsation * np.cos(lane.pulsation * s + lane.phase))
+        return xy, heading
+    if type(lane) is StraightLane:
+        xy = lane.start + s[:, None] * lane.direction
+        return xy, np.full(s.shape, lane.heading)
+    if isinstance(lane, CircularLane):
+        phi = lane.direction * s / lane.radius + lane.start_phase
+        xy = lane.center + lane.radius * np.stack((np.cos(phi), np.sin(phi)), axis=-1)
+        return xy, phi + np.pi / 2 * lane.direction
+    # Any other lane geometry (spline lanes): the generic, slower per-point API.
+    xy = np.array([lane.position(float(v), 0.0) for v in s], dtype=np.float64).reshape(-1, 2)
+    heading = np.array([lane.heading_at(float(v)) for v in s], dtype=np.float64)
+    return xy, heading
+
+
+class LaneCache:
+    """Every lane of a road network sampled along its centre-line, bucketed into square tiles."""
+
+    def __init__(self, network: Any, spacing: float, tile_size: float) -> None:
+        self.spacing = spacing
+        self.tile_size = tile_size
+        self.lane_keys: list[tuple] = []
+        self.lanes: list[Any] = []
+        xy_parts, heading_parts, s_parts, offsets, widths, lengths = [], [], [], [0], [], []
+        for _from, tos in network.graph.items():
+            for _to, lanes in tos.items():
+                for lane_id, lane in enumerate(lanes):
+                    length = float(lane.length)
+                    s = np.arange(0.0, length + 1e-6, spacing)
+                    xy, heading = _sample_lane(lane, s)
+                    self.lane_keys.append((_from, _to, lane_id))
+                    self.lanes.append(lane)
+                    xy_parts.append(xy)
+                    heading_parts.append(heading)
+                    s_parts.append(s)
+                    offsets.append(offsets[-1] + len(s))
+                    widths.append(float(lane.width_at(0.0)))
+                    lengths.append(length)
+        self.index_of = {key: i for i, key in enumerate(self.lane_keys)}
+        self.xy = np.concatenate(xy_parts) if xy_parts else np.zeros((0, 2))  # [N, 2] m
+        self.heading = np.concatenate(heading_parts) if heading_parts else np.zeros(0)  # [N] rad
+        self.s = np.concatenate(s_parts) if s_parts else np.zeros(0)  # [N] m
+        self.offsets = np.asarray(offsets, dtype=np.int64)  # [L + 1]
+        self.widths = np.asarray(widths)  # [L] m
+        self.lengths = np.asarray(lengths)  # [L] m
+        self.lane_of = np.repeat(np.arange(len(self.lanes)), np.diff(self.offsets))  # [N]
+        self.normal = np.stack((-np.sin(self.heading), np.cos(self.heading)), axis=-1)  # [N, 2] world "right"
+        tiles = np.floor(self.xy / tile_size).astype(np.int64)
+        keys = tiles[:, 0] * 1_000_003 + tiles[:, 1]
+        self._order = np.argsort(keys, kind="stable")
+        sorted_keys = keys[self._order]
+        unique, starts = np.unique(sorted_keys, return_index=True)
+        ends = np.append(starts[1:], len(sorted_keys))
+        self._tiles = {int(k): (int(a), int(b)) for k, a, b in zip(unique, starts, ends)}
+
+    def near(self, position: np.ndarray, radius: float) -> np.ndarray:
+        """Indices of the samples within `radius` m of `position` (world)."""
+        t = self.tile_size
+        x0, x1 = int(math.floor((position[0] - radius) / t)), int(math.floor((position[0] + radius) / t))
+        y0, y1 = int(math.floor((position[1] - radius) / t)), int(math.floor((position[1] + radius) / t))
+        parts = []
+        for ix in range(x0, x1 + 1):
+            for iy in range(y0, y1 + 1):
+                span = self._tiles.get(ix * 1_000_003 + iy)
+                if span is not None:
+                    parts.append(self._order[span[0] : span[1]])
+        if not parts:
+            return np.zeros(0, dtype=np.int64)
+        idx = np.concatenate(parts)
+        d = self.xy[idx] - position
+        return idx[(d * d).sum(-1) <= radius * radius]
+
+
+@dataclass
+class _Frame:
+    """World state at one policy step."""
+
+    ego: np.ndarray  # [x m, y m, heading rad, vx m/s, vy m/s]
+    ego_features: np.ndarray  # [speed, yaw rate, acceleration, lateral offset] (ego-frame signs)
+    ids: np.ndarray  # [N] int64 stable vehicle ids
+    states: np.ndarray  # [N, 5] x, y, heading, vx, vy (world)
+    sizes: np.ndarray  # [N, 2] length, width [m]
+    obstacles: np.ndarray  # [O, 5] static objects, same layout as states
+    obstacle_sizes: np.ndarray  # [O, 2]
+    row_of: dict[int, int]
+
+
+def _vehicle_states(objects: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+    if not objects:
+        return np.zeros((0, 5)), np.zeros((0, 2))
+    states = np.array(
+        [
+            (o.position[0], o.position[1], o.heading, o.speed * math.cos(o.heading), o.speed * math.sin(o.heading))
+            for o in objects
+        ],
+        dtype=np.float64,
+    )
+    sizes = np.array([(o.LENGTH, o.WIDTH) for o in objects], dtype=np.float64)
+    return states, sizes
+
+
+class ObservationBuilder:
+    """Builds the structured observation of one highway-env env; call `reset(env)` then `build(env)`."""
+
+    # Footprint template in units of (length, width): 0.5 m spacing for a 5 m x 2 m car, finer than a cell.
+    _FOOT_U = np.stack(np.meshgrid(np.linspace(-0.5, 0.5, 11), np.linspace(-0.5, 0.5, 5), indexing="ij"), -1).reshape(-1, 2)
+
+    def __init__(self, config: ObservationConfig | None = None) -> None:
+        self.config = config or ObservationConfig()
+        c = self.config
+        self.cell_x = (c.bev_x_range[1] - c.bev_x_range[0]) / c.bev_rows  # [m] per row
+        self.cell_y = (c.bev_y_range[0] - c.bev_y_range[1]) / c.bev_cols  # [m] per col
+        self.map_offsets = c.map_start + c.map_spacing * np.arange(c.map_points)  # [P] m
+        self.ref_distances = c.ref_spacing * (1 + np.arange(c.ref_points))  # [R] m
+        # Drivable-area stamps: along offsets (m) finer than the cells, lateral offsets in lane widths.
+        self._along = np.arange(0.0, c.lane_sample_spacing, 0.5)
+        self._across_u = np.linspace(-0.5, 0.5, 9)
+        self.lanes: LaneCache | None = None
+        self.frames: deque[_Frame] = deque(maxlen=c.history)
+        self._ids: dict[int, int] = {}
+        self._alive: list[Any] = []
+        self._dt = 1.0  # [s] policy period
+        self._route: list[tuple] = []
+        self.command = COMMAND_FOLLOW
+
+    # ------------------------------------------------------------------ episode bookkeeping
+    def reset(self, env: Any) -> dict[str, np.ndarray]:
+        """Cache the (static) lanes of the new episode's road and return the first observation."""
+        self.lanes = LaneCache(env.road.network, self.config.lane_sample_spacing, self.config.tile_size)
+        self.frames.clear()
+        self._ids = {}
+        self._alive = []
+        self._dt = 1.0 / float(env.config["policy_frequency"])
+        self._route = self._initial_route(env)
+        self.command = self._route_command(env)
+        frame = self._snapshot(env, previous=None)
+        for _ in range(self.config.history):
+            self.frames.append(frame)
+        return self._observe(env)
+
+    def build(self, env: Any) -> dict[str, np.ndarray]:
+        """Record the current world state and return the observation (call once per policy step)."""
+        if self.lanes is None:
+            raise RuntimeError("ObservationBuilder.build called before reset")
+        self.frames.append(self._snapshot(env, previous=self.frames[-1]))
+        return self._observe(env)
+
+    @property
+    def route(self) -> list[tuple]:
+        """The ego's planned route at reset: lane indices (from, to, id), current lane first."""
+        return list(self._route)
+
+    def _vehicle_id(self, vehicle: Any) -> int:
+        key = id(vehicle)
+        if key not in self._ids:
+            self._ids[key] = len(self._ids)
+            # keep the object alive so that its id() cannot be reused by a new vehicle this episode
+            self._alive.append(vehicle)
+        return self._ids[key]
+
+    def _snapshot(self, env: Any, previous: _Frame | None) -> _Frame:
+        ego = env.vehicle
+        heading = float(ego.heading)
+        speed = float(ego.speed)
+        ego_state = np.array([ego.position[0], ego.position[1], heading, speed * math.cos(heading), speed * math.sin(heading)])
+        if previous is None:
+            yaw_rate, accel = 0.0, 0.0
+        else:
+            yaw_rate = -float(wrap_to_pi(heading - previous.ego[2])) / self._dt  # positive = turning left
+            accel = (speed - float(previous.ego_features[0])) / self._dt
+        lateral = -float(ego.lane.local_coordinates(ego.position)[1])  # highway-env's r is positive to the right
+        ego_features = np.array(
+            [
+                np.clip(speed, -SPEED_CLIP, SPEED_CLIP),
+                np.clip(yaw_rate, -YAW_RATE_CLIP, YAW_RATE_CLIP),
+                np.clip(accel, -ACCEL_CLIP, ACCEL_CLIP),
+                np.clip(lateral, -LATERAL_OFFSET_CLIP, LATERAL_OFFSET_CLIP),
+            ]
+        )
+        others = [v for v in env.road.vehicles if v is not ego]
+        states, sizes = _vehicle_states(others)
+        ids = np.array([self._vehicle_id(v) for v in others], dtype=np.int64)
+        obstacles, obstacle_sizes = _vehicle_states([o for o in env.road.objects if getattr(o, "solid", True)])
+        return _Frame(
+            ego=ego_state,
+            ego_features=ego_features,
+            ids=ids,
+            states=states,
+            sizes=sizes,
+            obstacles=obstacles,
+            obstacle_sizes=obstacle_sizes,
+            row_of={int(i): r for r, i in enumerate(ids)},
+        )
+
+    # ------------------------------------------------------------------ the observation
+    def _observe(self, env: Any) -> dict[str, np.ndarray]:
+        c = self.config
+        now = self.frames[-1]
+        frame = EgoFrame(now.ego[0], now.ego[1], now.ego[2])
+        out: dict[str, np.ndarray] = {}
+        out["ego"] = self._ego(frame)
+        agents, agents_world, agent_ids = self._agents(frame)
+        out["agents"], out["agents_world"], out["agent_ids"] = agents, agents_world, agent_ids
+        near = self.lanes.near(frame.origin, c.map_radius)
+        out["bev"] = self._bev(frame, near)
+        out["map"] = self._map(frame, near)
+        command = np.zeros(N_COMMANDS, dtype=np.float32)
+        command[self.command] = 1.0
+        out["nav"] = {"command": command, "ref_points": self._ref_points(env, frame)}
+        out["ego_world"] = np.array([now.ego[0], now.ego[1], wrap_to_pi(now.ego[2])], dtype=np.float32)
+        return out
+
+    def _ego(self, frame: EgoFrame) -> np.ndarray:
+        rows = []
+        for f in self.frames:
+            rel = float(frame.headings(f.ego[2]))
+            speed, yaw_rate, accel, lateral = f.ego_features
+            rows.append((speed, math.cos(rel), math.sin(rel), yaw_rate, accel, lateral))
+        return np.asarray(rows, dtype=np.float32)
+
+    def _agents(self, frame: EgoFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c = self.config
+        K, T = c.agents_count, c.history
+        agents = np.zeros((K, T, AGENT_FEATURES), dtype=np.float32)
+        agents_world = np.zeros((K, 3), dtype=np.float32)
+        agent_ids = np.full(K, -1, dtype=np.int64)
+        now = self.frames[-1]
+        if len(now.ids) == 0:
+            return agents, agents_world, agent_ids
+        d = now.states[:, :2] - frame.origin
+        order = np.argsort((d * d).sum(-1), kind="stable")[:K]
+        slot_ids = now.ids[order]
+        n = len(slot_ids)
+        agent_ids[:n] = slot_ids
+        agents_world[:n] = np.column_stack((now.states[order, 0], now.states[order, 1], wrap_to_pi(now.states[order, 2])))
+        for t, f in enumerate(self.frames):
+            rows = np.array([f.row_of.get(int(i), -1) for i in slot_ids], dtype=np.int64)
+            present = rows >= 0
+            if not present.any():
+                continue
+            st = f.states[rows[present]]
+            xy = np.clip(frame.points(st[:, :2]), -POSITION_CLIP, POSITION_CLIP)
+            vxy = np.clip(frame.vectors(st[:, 3:5]), -VELOCITY_CLIP, VELOCITY_CLIP)
+            rel = frame.headings(st[:, 2])
+            slots = np.nonzero(present)[0]
+            agents[slots, t, 0] = 1.0
+            agents[slots, t, 1:3] = xy
+            agents[slots, t, 3:5] = vxy
+            agents[slots, t, 5] = np.cos(rel)
+            agents[slots, t, 6] = np.sin(rel)
+        return agents, agents_world, agent_ids
+
+    def _cells(self, ego_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Ego-frame points [n, 2] -> (row, col, inside) of the BEV grid."""
+        c = self.config
+        row = np.floor((ego_xy[:, 0] - c.bev_x_range[0]) / self.cell_x).astype(np.int64)
+        col = np.floor((c.bev_y_range[0] - ego_xy[:, 1]) / self.cell_y).astype(np.int64)
+        inside = (row >= 0) & (row < c.bev_rows) & (col >= 0) & (col < c.bev_cols)
+        return row, col, inside
+
+    def _bev(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
+        c = self.config
+        bev = np.zeros((c.history, BEV_CHANNELS, c.bev_rows, c.bev_cols), dtype=np.float32)
+        # Channel 3, drivable area: stamp points across each nearby lane sample (lanes are static, so every frame
+        # drawn in the current ego frame has the same drivable area).
+        if len(near):
+            lanes = self.lanes
+            centre = lanes.xy[near]  # [n, 2]
+            tangent = np.stack((np.cos(lanes.heading[near]), np.sin(lanes.heading[near])), -1)
+            across = lanes.widths[lanes.lane_of[near]][:, None] * self._across_u[None, :]  # [n, A] m
+            pts = (
+                centre[:, None, None, :]
+                + self._along[None, :, None, None] * tangent[:, None, None, :]
+                + across[:, None, :, None] * lanes.normal[near][:, None, None, :]
+            ).reshape(-1, 2)
+            row, col, inside = self._cells(frame.points(pts))
+            bev[:, 3, row[inside], col[inside]] = 1.0
+        # Channels 0-2 per frame: footprints of the other vehicles and of static obstacles.
+        ego_v = self.frames[-1].ego[3:5]
+        radius2 = (c.map_radius + 10.0) ** 2
+        for t, f in enumerate(self.frames):
+            states = np.concatenate((f.states, f.obstacles)) if len(f.obstacles) else f.states
+            sizes = np.concatenate((f.sizes, f.obstacle_sizes)) if len(f.obstacles) else f.sizes
+            if not len(states):
+                continue
+            d = states[:, :2] - frame.origin
+            keep = (d * d).sum(-1) <= radius2
+            if not keep.any():
+                continue
+            states, sizes = states[keep], sizes[keep]
+            local = self._FOOT_U[None, :, :] * sizes[:, None, :]  # [n, F, 2] vehicle frame (m)
+            ch, sh = np.cos(states[:, 2])[:, None], np.sin(states[:, 2])[:, None]
+            wx = states[:, 0:1] + local[..., 0] * ch - local[..., 1] * sh
+            wy = states[:, 1:2] + local[..., 0] * sh + local[..., 1] * ch
+            pts = frame.points(np.stack((wx, wy), -1).reshape(-1, 2))
+            rel_v = np.clip(frame.vectors(states[:, 3:5] - ego_v) / c.bev_velocity_scale, -1.0, 1.0)  # [n, 2]
+            rel_v = np.repeat(rel_v, local.shape[1], axis=0)
+            row, col, inside = self._cells(pts)
+            row, col = row[inside], col[inside]
+            bev[t, 0, row, col] = 1.0
+            bev[t, 1, row, col] = rel_v[inside, 0]
+            bev[t, 2, row, col] = rel_v[inside, 1]
+        return bev
+
+    def _map(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
+        c = self.config
+        out = np.zeros((c.map_lanes, c.map_points, MAP_FEATURES), dtype=np.float32)
+        if not len(near):
+            return out
+        lanes = self.lanes
+        d = lanes.xy[near] - frame.origin
+        order = near[np.argsort((d * d).sum(-1), kind="stable")]
+        lane_ids, first = np.unique(lanes.lane_of[order], return_index=True)
+        nearest_lanes = lane_ids[np.argsort(first)][: c.map_lanes]
+        nearest_sample = order[np.sort(first)][: c.map_lanes]
+        for m, (lane, sample) in enumerate(zip(nearest_lanes, nearest_sample)):
+            s = lanes.s[sample] + self.map_offsets  # [P] m
+            valid = (s >= -1e-6) & (s <= lanes.lengths[lane] + 1e-6)
+            if not valid.any():
+                continue
+            n_samples = lanes.offsets[lane + 1] - lanes.offsets[lane]
+            k = np.clip(np.rint(s / lanes.spacing).astype(np.int64), 0, n_samples - 1) + lanes.offsets[lane]
+            xy = np.clip(frame.points(lanes.xy[k]), -POSITION_CLIP, POSITION_CLIP)
+            rel = frame.headings(lanes.heading[k])
+            out[m, :, 0] = valid
+            out[m, :, 1:3] = xy * valid[:, None]
+            out[m, :, 3] = np.cos(rel) * valid
+            out[m, :, 4] = np.sin(rel) * valid
+        return out
+
+    # ------------------------------------------------------------------ navigation
+    def _initial_route(self, env: Any) -> list[tuple]:
+        ego = env.vehicle
+        network = env.road.network
+        route = [tuple(ego.lane_index)]
+        for index in getattr(ego, "route", None) or []:
+            if tuple(index[:2]) == route[-1][:2]:
+                continue
+            lane_id = index[2]
+            if lane_id is None:
+                n = len(network.graph[index[0]][index[1]])
+                lane_id = min(route[-1][2], n - 1)
+            route.append((index[0], index[1], lane_id))
+        return route
+
+    def _route_command(self, env: Any) -> int:
+        if len(self._route) < 2:
+            return COMMAND_FOLLOW
+        network = env.road.network
+        first, last = network.get_lane(self._route[0]), network.get_lane(self._route[-1])
+        # highway-env headings increase clockwise on screen; ego frame left = positive.
+        change = -float(wrap_to_pi(last.heading_at(last.length) - first.heading_at(0.0)))
+        if change > math.pi / 4:
+            return COMMAND_LEFT
+        if change < -math.pi / 4:
+            return COMMAND_RIGHT
+        return COMMAND_STRAIGHT
+
+    def _next_lane(self, network: Any, index: tuple) -> tuple | None:
+        """The lane after `index`: the route's next segment, else a deterministic successor."""
+        for a, b in zip(self._route[:-1], self._route[1:]):
+            if a[:2] == index[:2]:
+                n = len(network.graph[b[0]][b[1]])
+                return (b[0], b[1], min(index[2], n - 1))
+        successors = network.graph.get(index[1], {})
+        if not successors:
+            return None
+        _to = sorted(successors)[0]
+        return (index[1], _to, min(index[2], len(successors[_to]) - 1))
+
+    def _ref_points(self, env: Any, frame: EgoFrame) -> np.ndarray:
+        c = self.config
+        out = np.zeros((c.ref_points, REF_FEATURES), dtype=np.float32)
+        ego = env.vehicle
+        network = env.road.network
+        index = tuple(getattr(ego, "target_lane_index", None) or ego.lane_index)
+        lane = network.get_lane(index)
+        s = float(lane.local_coordinates(ego.position)[0])
+        for r, distance in enumerate(self.ref_distances):
+            target = s + distance
+            while lane is not None and target > lane.length:
+                target -= lane.length
+                index = self._next_lane(network, index)
+                lane = network.get_lane(index) if index is not None else None
+            if lane is None:
+                break
+            s_here = target
+            xy = frame.points(np.asarray(lane.position(s_here, 0.0), dtype=np.float64))
+            out[r] = (1.0, *np.clip(xy, -POSITION_CLIP, POSITION_CLIP))
+            # keep walking from this lane for the next reference point
+            s = s_here - distance
+        return out
