@@ -90,6 +90,45 @@ def _wrap(angle: float | np.ndarray) -> Any:
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
+def _extend_route(network: Any, route: list, lane_index: Any, length: float) -> list:
+    """Append lanes after the end of `route` until it is `length` metres long from its start.
+
+    Where the network branches, the branch with the smallest heading change is taken (vehicles
+    keep to their road: the ring of a roundabout, the straight on at a junction). No randomness.
+    """
+    # Resolve unknown lane ids (None) to the current id where that lane exists (highway-env's
+    # position_heading_along_route only checks this on the first segment).
+    resolved = []
+    for _from, _to, _id in route:
+        n_lanes = len(network.graph[_from][_to])
+        _id = lane_index[2] if _id is None else _id
+        resolved.append((_from, _to, int(min(_id, n_lanes - 1))))
+    route = resolved
+    total = sum(network.get_lane(r).length for r in route)
+    for _ in range(6):
+        if total >= length:
+            break
+        _from, _to, _id = route[-1]
+        _id = 0 if _id is None else _id
+        nexts = network.graph.get(_to, {})
+        if not nexts:
+            break
+        end_heading = network.get_lane((_from, _to, _id)).heading_at(network.get_lane((_from, _to, _id)).length)
+        best = None
+        for nxt, lanes in nexts.items():
+            nid = _id if _id < len(lanes) else len(lanes) - 1
+            if nxt == _from and len(nexts) > 1:
+                continue
+            turn = abs(_wrap(lanes[nid].heading_at(0.0) - end_heading))
+            if best is None or turn < best[0]:
+                best = (turn, (_to, nxt, nid))
+        if best is None:
+            break
+        route.append(best[1])
+        total += network.get_lane(best[1]).length
+    return route
+
+
 class _EgoModel:
     """A light copy of the ego MDPVehicle that is stepped alone on the (shared, read-only) road.
 
@@ -192,6 +231,9 @@ class RuleDemonstrator:
         else:
             longitudinal = [IDLE, SLOWER, FASTER]
         order = [a for _, a in lateral] + longitudinal + [LANE_RIGHT, LANE_LEFT]
+        if self.scenario.name == "two-way" and lane_idx[2] == 0:
+            # In the oncoming lane: return to our lane as soon as the safety check allows.
+            order = [LANE_RIGHT, FASTER] + order
         seen: list[int] = []
         for a in order:
             if a in avail and a not in seen:
@@ -242,6 +284,7 @@ class RuleDemonstrator:
             route = list(getattr(v, "route", None) or [lane_index])
             if route[0][:2] != lane_index[:2]:
                 route = [lane_index] + route
+            route = _extend_route(road.network, route, lane_index, s0 + float(ds[-1]) + 1.0)
             # Lateral offset decays toward the lane centre, as the lane-keeping controller does.
             target = getattr(v, "target_lane_index", lane_index)
             out = np.empty((len(times), 3))

@@ -59,7 +59,17 @@ def run_episode(env: Any, demo: Any, seed: int, lead_brake: bool) -> dict[str, f
     env.reset(seed=seed)
     demo.reset()
     u = env.unwrapped
-    brake = LeadBrakeEmulation(np.random.default_rng(seed)) if lead_brake else None
+    brake = None
+    if lead_brake:
+        try:
+            from envs.events import LeadBrakeEvent  # the event make_env applies
+        except ImportError:
+            brake = LeadBrakeEmulation(np.random.default_rng(seed))
+        else:
+            brake = LeadBrakeEvent()
+            brake.seed(seed)
+            brake.reset(u)
+            brake.step = brake.before_step
     total, speeds, crashed, steps = 0.0, [], False, 0
     done = False
     while not done:
