@@ -1,0 +1,164 @@
+"""Dataset round trip, BC targets, integrity checks (Minari-style) and clear errors."""
+
+import json
+import shutil
+import warnings
+
+import pytest
+import torch
+
+from envs.collect import collect, main as collect_main
+from envs.dataset import DatasetError, _to_ego_frame, load_dataset, write_dataset
+
+warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds") / "demo"
+    manifest = collect(["intersection"], 2, 5, str(out), workers=1, progress=False)
+    return out, manifest
+
+
+def _copy(dataset, tmp_path):
+    dst = tmp_path / "copy"
+    shutil.copytree(dataset[0], dst)
+    return dst
+
+
+def test_round_trip_and_counts(dataset):
+    out, manifest = dataset
+    ds = load_dataset(out, val_fraction=0.5, seed=0)
+    data = torch.cat([ds.train, ds.val])
+    assert data.batch_size[0] == manifest["transitions"] == sum(manifest["episode_lengths"])
+    assert len(ds.train_episodes) == len(ds.val_episodes) == 1
+    assert set(ds.train["episode"].tolist()).isdisjoint(ds.val["episode"].tolist())
+    from tensordict import TensorDict
+    raw = TensorDict.load_memmap(str(out / "data"))
+    order = torch.argsort(torch.cat([ds.train["episode"], ds.val["episode"]]), stable=True)
+    assert (data[order] == raw).all()
+    assert manifest["stats"]["intersection"]["episodes"] == 2
+    assert set(manifest["files"]) and all(len(f["sha256"]) == 64 for f in manifest["files"].values())
+
+
+def test_integrity_minari_style(dataset):
+    out, manifest = dataset
+    data = load_dataset(out, val_fraction=0.0).train
+    a = data["action"]
+    assert ((a >= 0) & (a < 5)).all()
+    assert data["action_mask"].gather(-1, a.reshape(-1, 1)).all(), "an action outside its available set"
+    done = data["next", "done"].squeeze(-1)
+    ep = data["episode"]
+    for e in ep.unique():
+        idx = (ep == e).nonzero().squeeze(-1)
+        assert done[idx[-1]] and not done[idx[:-1]].any(), "episode must end with exactly one done"
+        for key in ("bev", "agents", "ego", "ego_world", ("nav", "ref_points")):
+            assert torch.equal(data["next", key][idx[:-1]], data[key][idx[1:]]), f"next {key} != obs at t+1"
+
+
+def test_waypoints_equal_logged_future(dataset):
+    out, _ = dataset
+    data = load_dataset(out, val_fraction=0.0).train
+    ep = data["episode"]
+    for e in ep.unique():
+        d = data[ep == e]
+        T = d.batch_size[0]
+        world = torch.cat([d["ego_world"], d["next", "ego_world"][-1:]])
+        for t in range(T):
+            for j, h in enumerate((1, 2, 3)):
+                if t + h <= T:
+                    assert d["future_ego_mask"][t, j]
+                    want = _to_ego_frame(world[t + h, :2].double(), world[t].double()).float()
+                    torch.testing.assert_close(d["future_ego"][t, j], want, atol=1e-3, rtol=0)
+                else:
+                    assert not d["future_ego_mask"][t, j]
+        # an agent that is still in the K slots one step later has its logged position as target
+        k_ok = d["future_agents_mask"][:-1, :, 0]
+        assert k_ok.any()
+
+
+def test_agent_targets_synthetic(tmp_path):
+    from tensordict import TensorDict
+    T, K = 4, 2
+    ego = torch.tensor([[float(t), 0.0, 0.0] for t in range(T)])
+    agents = torch.tensor([[[10.0 + t, 1.0, 0.0], [0.0, 0.0, 0.0]] for t in range(T)])
+    ids = torch.tensor([[7, -1]] * T)
+    ids[2] = torch.tensor([-1, 7])  # the agent moves to slot 1 at t=2
+    agents[2] = torch.tensor([[0.0, 0.0, 0.0], [12.0, 1.0, 0.0]])
+    nxt = lambda x: torch.cat([x[1:], x[-1:]])
+    ep = TensorDict({
+        "action": torch.ones(T, dtype=torch.int64), "ego_world": ego, "agents_world": agents, "agent_ids": ids,
+        "next": {"ego_world": nxt(ego), "agents_world": nxt(agents), "agent_ids": nxt(ids),
+                 "reward": torch.zeros(T, 1), "done": torch.zeros(T, 1, dtype=torch.bool),
+                 "terminated": torch.zeros(T, 1, dtype=torch.bool), "truncated": torch.zeros(T, 1, dtype=torch.bool)},
+    }, batch_size=[T])
+    write_dataset(tmp_path / "syn", [ep])
+    d = load_dataset(tmp_path / "syn", val_fraction=0.0).train
+    # at t=0, the agent (id 7, slot 0) is at world x=12 at t=2, i.e. 12 m ahead of ego x=0
+    assert d["future_agents_mask"][0, 0].tolist() == [True, True, True]
+    torch.testing.assert_close(d["future_agents"][0, 0, 1], torch.tensor([12.0, 1.0]))
+    assert not d["future_agents_mask"][0, 1].any()
+
+
+def test_refuses_overwrite_and_no_partial(dataset, tmp_path):
+    out, _ = dataset
+    assert collect_main(["--scenario", "intersection", "--episodes", "1", "--out", str(out)]) == 2
+    with pytest.raises(DatasetError, match="not empty"):
+        collect(["intersection"], 1, 0, str(out))
+    assert not list(out.parent.glob(".*partial*"))
+
+
+def test_missing_folder(tmp_path):
+    with pytest.raises(DatasetError, match="does not exist"):
+        load_dataset(tmp_path / "nope")
+
+
+def test_missing_manifest(dataset, tmp_path):
+    dst = _copy(dataset, tmp_path)
+    (dst / "manifest.json").unlink()
+    with pytest.raises(DatasetError, match="manifest.json"):
+        load_dataset(dst)
+
+
+def test_missing_file(dataset, tmp_path):
+    dst = _copy(dataset, tmp_path)
+    (dst / "data" / "action.memmap").unlink()
+    with pytest.raises(DatasetError, match="action.memmap.*missing"):
+        load_dataset(dst)
+
+
+def test_truncated_file(dataset, tmp_path):
+    dst = _copy(dataset, tmp_path)
+    f = dst / "data" / "bev.memmap"
+    f.write_bytes(f.read_bytes()[:100])
+    with pytest.raises(DatasetError, match="bev.memmap.*truncated"):
+        load_dataset(dst)
+
+
+def test_checksum_mismatch(dataset, tmp_path):
+    dst = _copy(dataset, tmp_path)
+    f = dst / "data" / "ego.memmap"
+    b = bytearray(f.read_bytes())
+    b[10] ^= 0xFF
+    f.write_bytes(bytes(b))
+    with pytest.raises(DatasetError, match="ego.memmap.*checksum"):
+        load_dataset(dst)
+    load_dataset(dst, verify_checksums=False)  # same size, so only the checksum catches it
+
+
+def test_schema_mismatch(dataset, tmp_path):
+    dst = _copy(dataset, tmp_path)
+    m = json.loads((dst / "manifest.json").read_text())
+    m["schema_version"] = 99
+    (dst / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match="schema_version 99"):
+        load_dataset(dst)
+
+
+def test_expected_shapes(dataset):
+    out, _ = dataset
+    load_dataset(out, expected_shapes={"bev": (4, 4, 32, 32), ("nav", "ref_points"): (5, 3)})
+    with pytest.raises(DatasetError, match="'bev'.*expects \\[4, 4, 64, 64\\]"):
+        load_dataset(out, expected_shapes={"bev": (4, 4, 64, 64)})
+    with pytest.raises(DatasetError, match="'lidar'.*missing"):
+        load_dataset(out, expected_shapes={"lidar": (16,)})

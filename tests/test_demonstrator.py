@@ -1,0 +1,81 @@
+"""Demonstrator sanity: available actions, no crash over a few short episodes, policy form."""
+
+import warnings
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from envs.demonstrator import make_demonstrator
+from envs.demonstrator_eval import make_raw_env
+from envs.demonstrator_policy import DemonstratorPolicy
+from envs.scenarios import SCENARIOS
+
+warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_rule_driver_short_episodes(name):
+    env = make_raw_env(name)
+    demo = make_demonstrator(name, seed=0)
+    for seed in (7, 8):
+        env.reset(seed=seed)
+        demo.reset()
+        u = env.unwrapped
+        for _ in range(6):
+            a = demo.act(u)
+            assert isinstance(a, int) and a in u.action_type.get_available_actions()
+            _, _, term, trunc, _ = env.step(a)
+            assert not u.vehicle.crashed, f"{name} seed {seed} crashed at t={u.time}"
+            if term or trunc:
+                break
+    env.close()
+
+
+def test_labelling_does_not_change_the_episode():
+    """Asking for a label must not consume the simulator's random numbers."""
+    def run(label):
+        env = make_raw_env("roundabout")
+        env.reset(seed=3)
+        demo = make_demonstrator("roundabout", seed=0)
+        u = env.unwrapped
+        for _ in range(4):
+            if label:
+                demo.act(u)
+            env.step(1)
+        return np.stack([v.position for v in u.road.vehicles])
+
+    np.testing.assert_allclose(run(False), run(True))
+
+
+def test_intersection_never_changes_lane():
+    env = make_raw_env("intersection")
+    env.reset(seed=1)
+    demo = make_demonstrator("intersection", seed=0)
+    for _ in range(4):
+        assert demo.act(env.unwrapped) not in (0, 2)
+        env.step(1)
+
+
+def test_lookahead_returns_available_action():
+    env = make_raw_env("highway")
+    env.reset(seed=2)
+    demo = make_demonstrator("highway", kind="lookahead", seed=0)
+    a = demo.act(env.unwrapped)
+    assert a in env.unwrapped.action_type.get_available_actions()
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="unknown scenario"):
+        make_demonstrator("nowhere")
+    with pytest.raises(ValueError, match="kind"):
+        make_demonstrator("highway", kind="oracle")
+
+
+def test_policy_copies_expert_action():
+    td = TensorDict({"expert_action": torch.tensor([[3], [1]])}, batch_size=[2])
+    out = DemonstratorPolicy()(td)
+    assert out["action"].tolist() == [3, 1]
+    with pytest.raises(KeyError, match="expert_labels"):
+        DemonstratorPolicy()(TensorDict({}, batch_size=[2]))
