@@ -141,21 +141,19 @@ class ExpertPPOLoss(ClipPPOLoss):
             self._actor_output = None
         if actor_output is None:  # pragma: no cover - only if torchrl changes its internals
             raise RuntimeError("ExpertPPOLoss: the actor forward of ClipPPOLoss was not observed")
-        self._add_routing_terms(td_out, actor_output)
+        self._add_routing_terms(td_out, actor_output, tensordict)
         self._add_bc_anchor(td_out, actor_output, tensordict)
         return td_out
 
-    def _add_routing_terms(self, td_out: TensorDictBase, actor_output: TensorDictBase) -> None:
+    def _add_routing_terms(self, td_out: TensorDictBase, actor_output: TensorDictBase, batch: TensorDictBase) -> None:
         router_probs = actor_output.get(self.router_probs_key, None)
         expert_mask = actor_output.get(self.expert_mask_key, None)
         if router_probs is None or expert_mask is None:
             return  # a dense model: no router, no switch loss
-        if not router_probs.requires_grad and torch.is_grad_enabled() and any(
-            p.requires_grad for p in self.actor_network.parameters()
-        ):
+        if router_probs is batch.get(self.router_probs_key, None):
             raise RuntimeError(
-                f"ExpertPPOLoss: {self.router_probs_key!r} carries no gradient; it must come from this "
-                "forward pass, not from the collected batch"
+                f"ExpertPPOLoss: the actor did not write {self.router_probs_key!r} in its forward; the switch "
+                "loss must use this pass's routing, not the collected batch's (add the key to its out_keys)"
             )
         n_experts = router_probs.shape[-1]
         router_probs = router_probs.reshape(-1, n_experts)
