@@ -188,3 +188,10 @@ def test_record_round_trips_through_json_dict():
     data = ep.to_dict()
     assert data["ttc"] == [None, 2.0]
     assert EpisodeRecord.from_dict(data) == ep
+
+
+def test_bounded_mean_interval_is_clipped():
+    _, (lo, hi) = mean_interval([0.0, 1.0], bounds=(0.0, 1.0))
+    assert (lo, hi) == (0.0, 1.0)
+    out = summarize([make_episode(steps=1), make_episode(steps=10)])
+    assert out["driving_score_ci"][0] >= 0.0 and out["driving_score_ci"][1] <= 1.0

@@ -17,7 +17,8 @@ episodes. Groups (skill groups, overall) pool their episodes.
 
 Confidence intervals (95 %): Wilson score interval for rates (it stays inside [0, 1] and behaves at
 0 % and 100 %), Student-t interval for means (t quantile computed here from the regularised
-incomplete beta function; no scipy). A mean over one episode has no interval (None).
+incomplete beta function; no scipy), clipped to [0, 1] for DS, RC and the TTC share. A mean over
+one episode has no interval (None).
 
 Paired comparison of two policies on the shared seeds: episodes are matched on (scenario, seed);
 the per-pair differences (B - A) of DS and return get a mean with a Student-t interval and an exact
@@ -41,6 +42,8 @@ TTC_THRESHOLD_S = 1.5
 CONFIDENCE = 0.95
 
 RATE_METRICS = ("collision_rate", "success_rate")
+UNIT_METRICS = ("route_completion", "driving_score", "ttc_violation_rate")  # per-episode values in [0, 1]
+UNIT_BOUNDS = (0.0, 1.0)
 MEAN_METRICS = ("route_completion", "driving_score", "mean_speed", "mean_return", "ttc_violation_rate", "mean_abs_jerk")
 
 
@@ -257,8 +260,13 @@ def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> t
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def mean_interval(values: Sequence[float], confidence: float = CONFIDENCE) -> tuple[float, tuple[float, float] | None]:
-    """Mean and its Student-t interval (None when fewer than two values)."""
+def mean_interval(
+    values: Sequence[float],
+    confidence: float = CONFIDENCE,
+    bounds: tuple[float, float] | None = None,
+) -> tuple[float, tuple[float, float] | None]:
+    """Mean and its Student-t interval (None when fewer than two values), clipped to `bounds`
+    for quantities that cannot leave them (DS, RC and shares live in [0, 1])."""
     n = len(values)
     if n == 0:
         return math.nan, None
@@ -267,7 +275,10 @@ def mean_interval(values: Sequence[float], confidence: float = CONFIDENCE) -> tu
         return mean, None
     var = sum((x - mean) ** 2 for x in values) / (n - 1)
     half = student_t_quantile(0.5 + confidence / 2.0, n - 1) * math.sqrt(var / n)
-    return mean, (mean - half, mean + half)
+    lo, hi = mean - half, mean + half
+    if bounds is not None:
+        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
+    return mean, (lo, hi)
 
 
 def sign_test(differences: Sequence[float]) -> dict[str, Any]:
@@ -320,7 +331,7 @@ def summarize(episodes: Sequence[EpisodeRecord], expert_names: Sequence[str] | N
         "mean_abs_jerk": [episode_mean_abs_jerk(ep) for ep in episodes],
     }
     for name, values in per_episode.items():
-        mean, interval = mean_interval(values)
+        mean, interval = mean_interval(values, bounds=UNIT_BOUNDS if name in UNIT_METRICS else None)
         out[name], out[f"{name}_ci"] = mean, _ci(interval)
     out["vehicle_collisions"] = sum(ep.vehicle_collisions for ep in episodes)
     out["offroad_events"] = sum(ep.offroad_events for ep in episodes)
