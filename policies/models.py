@@ -88,8 +88,8 @@ def model_config(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | Non
 
 def build_model(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | None = None) -> nn.Module:
     """ExpertADS or DenseADS from a config (None -> default Expert-ADS) and observation shapes."""
-    import expertad
+    from expertad.model import DenseADS, ExpertADS
 
     config = model_config(cfg, obs_shapes)
-    cls = expertad.ExpertADS if config.kind == "expert" else expertad.DenseADS
+    cls = ExpertADS if config.kind == "expert" else DenseADS
     return cls(config)

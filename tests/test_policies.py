@@ -1,0 +1,214 @@
+"""Actor / critic over Expert-ADS and DenseADS, checkpoints, and policy loading."""
+
+from __future__ import annotations
+
+import functools
+import pickle
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import MaskedCategorical
+
+from policies import (
+    DENSE_OUT_KEYS,
+    EXPERT_OUT_KEYS,
+    ROUTING_KEYS,
+    load_policy,
+    make_actor_critic,
+    make_actor_critic_from_config,
+    model_of,
+    save_policy,
+)
+from policies.actor_critic import DEFAULT_OBS_SHAPES
+from trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+
+TINY = {"d_model": 16, "heads": 2, "tau": 8, "planner_hidden": 32, "bev_hidden": 4}
+
+
+def random_obs(batch, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    td = TensorDict({}, batch_size=batch)
+    for key, shape in DEFAULT_OBS_SHAPES.items():
+        if key == "action_mask":
+            mask = torch.rand(*batch, *shape, generator=g) > 0.4
+            mask[..., 1] = True  # IDLE is always available
+            td.set(key, mask)
+        else:
+            td.set(key, torch.randn(*batch, *shape, generator=g))
+    return td
+
+
+@pytest.fixture(scope="module")
+def expert():
+    torch.manual_seed(0)
+    return make_actor_critic_from_config(TINY, DEFAULT_OBS_SHAPES)
+
+
+@pytest.mark.parametrize("batch", [[], [3], [2, 3]])
+@pytest.mark.parametrize("kind", ["expert", "dense"])
+def test_actor_writes_action_log_prob_value_and_routing(kind, batch):
+    actor, critic = make_actor_critic_from_config({**TINY, "kind": kind}, DEFAULT_OBS_SHAPES)
+    actor.eval()
+    td = random_obs(batch)
+    out = actor(td.clone())
+    assert out["action"].shape == torch.Size(batch) and out["action"].dtype == torch.int64
+    assert out["action_log_prob"].shape == torch.Size(batch)
+    assert out["logits"].shape == torch.Size([*batch, 5])
+    assert out["waypoints"].shape == torch.Size([*batch, 3, 2])
+    assert out["state_value"].shape == torch.Size([*batch, 1])
+    for key in ROUTING_KEYS:
+        assert (key in out.keys()) == (kind == "expert")
+    if kind == "expert":
+        assert out["expert_mask"].shape == torch.Size([*batch, 8])
+        assert out["routing_entropy"].shape == torch.Size(batch)
+    # deterministic interaction = mode of the masked categorical, and the log-prob is its log-prob
+    dist = MaskedCategorical(logits=out["logits"], mask=td["action_mask"])
+    assert torch.equal(out["action"], dist.mode)
+    torch.testing.assert_close(out["action_log_prob"], dist.log_prob(out["action"]))
+    # the critic shares the model and gives the actor's value
+    assert model_of(critic) is model_of(actor)
+    torch.testing.assert_close(critic(td.clone())["state_value"], out["state_value"])
+
+
+def test_sampling_respects_the_action_mask(expert):
+    actor, _ = expert
+    actor.eval()
+    td = random_obs([256], seed=1)
+    td["action_mask"][:] = torch.tensor([False, True, False, True, True])
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        actions = torch.cat([actor(td.clone())["action"] for _ in range(4)])
+    assert set(actions.unique().tolist()) <= {1, 3, 4}
+    assert len(actions.unique()) > 1  # really sampling, not the mode
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        a1, a2 = actor(td.clone())["action"], actor(td.clone())["action"]
+    assert torch.equal(a1, a2)
+
+
+def test_picklable_and_checkpoint_round_trip(tmp_path, expert):
+    actor, _ = expert
+    actor.eval()
+    td = random_obs([16], seed=2)
+    clone = pickle.loads(pickle.dumps(actor))
+    torch.testing.assert_close(clone(td.clone())["logits"], actor(td.clone())["logits"])
+    path = save_policy(tmp_path / "p.pt", actor, kind="bc", counters={"epoch": 3}, config={"seed": 0})
+    # weights_only=True reads it with plain torch
+    raw = torch.load(path, weights_only=True)
+    assert isinstance(raw["meta"], str) and "model" in raw["tensors"]
+    actor2, critic2, meta = load_policy(path)
+    assert meta["model_kind"] == "expert" and meta["counters"]["epoch"] == 3
+    out1, out2 = actor(td.clone()), actor2(td.clone())
+    assert torch.equal(out1["action"], out2["action"])
+    torch.testing.assert_close(out1["logits"], out2["logits"])
+    with pytest.raises(CheckpointError, match="model_kind='expert', expected 'dense'"):
+        load_policy(path, model_kind="dense")
+
+
+def test_checkpoint_errors(tmp_path):
+    meta = {"kind": "bc", "model_kind": "expert", "model_cfg": {}, "obs_spec": {}, "counters": {}, "config": {}}
+    good = save_checkpoint(tmp_path / "c.pt", {"w": torch.ones(3)}, meta)
+    assert [p.name for p in tmp_path.iterdir()] == ["c.pt"]  # no temporary file left behind
+    with pytest.raises(CheckpointError, match="missing.pt: checkpoint file not found"):
+        load_checkpoint(tmp_path / "missing.pt")
+    (tmp_path / "trunc.pt").write_bytes(good.read_bytes()[:200])
+    with pytest.raises(CheckpointError, match="trunc.pt: truncated or not a checkpoint"):
+        load_checkpoint(tmp_path / "trunc.pt")
+    torch.save({"format": "expertad-checkpoint", "schema_version": 99, "tensors": {}, "meta": "{}"}, tmp_path / "v.pt")
+    with pytest.raises(CheckpointError, match="schema_version=99"):
+        load_checkpoint(tmp_path / "v.pt")
+    torch.save({"weights": torch.ones(2)}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="not an expertad checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+    torch.save({"module": torch.nn.Linear(2, 2)}, tmp_path / "pickled.pt")
+    with pytest.raises(CheckpointError, match="not loadable with weights_only=True"):
+        load_checkpoint(tmp_path / "pickled.pt")
+    with pytest.raises(CheckpointError, match="lacks"):
+        save_checkpoint(tmp_path / "bad.pt", {}, {"kind": "bc"})
+    for err in (CheckpointError("x"),):
+        assert isinstance(err, ValueError)
+
+
+def test_rng_state_round_trip(tmp_path):
+    import random
+
+    import numpy as np
+
+    from trainers.checkpoint import get_rng_state, set_rng_state
+
+    meta = {"kind": "bc", "model_kind": "dense", "model_cfg": {}, "obs_spec": {}, "counters": {}, "config": {}}
+    save_checkpoint(tmp_path / "r.pt", {"rng": get_rng_state()}, meta)
+    expected = (torch.rand(4), np.random.rand(4), [random.random() for _ in range(4)])
+    tensors, _ = load_checkpoint(tmp_path / "r.pt")
+    set_rng_state(tensors["rng"])
+    assert torch.equal(torch.rand(4), expected[0])
+    assert np.array_equal(np.random.rand(4), expected[1])
+    assert [random.random() for _ in range(4)] == expected[2]
+
+
+# ------------------------------------------------------------------ with the real environment
+
+
+@pytest.fixture(scope="module")
+def highway_env():
+    from envs import make_env
+
+    env = make_env("highway", seed=3)
+    yield env
+    env.close()
+
+
+def test_make_actor_critic_from_env_rollout(highway_env, tmp_path):
+    actor, critic = make_actor_critic(highway_env, TINY)
+    actor.eval()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        roll = highway_env.rollout(3, actor)
+    assert set(EXPERT_OUT_KEYS) <= set(roll.keys())
+    assert roll["action_mask"].gather(-1, roll["action"][:, None]).all()
+    path = save_policy(tmp_path / "p.pt", actor, kind="ppo")
+    actor2, _, _ = load_policy(path, highway_env)
+    td = roll[:2].exclude(*EXPERT_OUT_KEYS, "action", "action_log_prob", "next")
+    assert torch.equal(actor2(td.clone())["action"], actor(td.clone())["action"])
+
+
+def test_load_policy_rejects_env_with_other_obs_shapes(tmp_path, expert):
+    from envs import make_env
+
+    actor, _ = expert
+    path = save_policy(tmp_path / "p.pt", actor, kind="bc")
+    env = make_env("highway", seed=0, obs_config={"agents_count": 4})
+    try:
+        with pytest.raises(CheckpointError, match=r"does not fit this env.*agents: \(4, 4, 7\) vs expected \(8, 4, 7\)"):
+            load_policy(path, env)
+    finally:
+        env.close()
+
+
+def test_dense_from_env_has_no_routing_keys(highway_env):
+    actor, _ = make_actor_critic(highway_env, {**TINY, "kind": "dense"})
+    with torch.no_grad():
+        out = actor(highway_env.reset())
+    assert set(DENSE_OUT_KEYS) <= set(out.keys()) and not set(ROUTING_KEYS) & set(out.keys())
+
+
+def test_multisync_collector_two_workers():
+    from torchrl.collectors import MultiSyncCollector
+
+    from envs.make import env_factory
+
+    actor, _ = make_actor_critic_from_config(TINY, DEFAULT_OBS_SHAPES)
+    actor.eval()
+    collector = MultiSyncCollector(
+        [functools.partial(env_factory, "highway", seed=11), functools.partial(env_factory, "merge", seed=12)],
+        actor,
+        frames_per_batch=8,
+        total_frames=8,
+    )
+    try:
+        batches = list(collector)
+    finally:
+        collector.shutdown()
+    data = batches[0]
+    assert data.numel() == 8
+    assert {"action", "action_log_prob", "state_value", "expert_mask"} <= set(data.keys())
+    assert data["action_mask"].gather(-1, data["action"].unsqueeze(-1)).all()
