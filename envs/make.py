@@ -314,7 +314,7 @@ class FactsReader(BaseInfoDictReader):
         if facts is None:
             return tensordict
         for key, value in facts.items():
-            tensordict.set(key, torch.from_numpy(np.ascontiguousarray(value)))
+            tensordict.set(key, torch.as_tensor(value))  # (np.ascontiguousarray would make 0-d arrays 1-d)
         return tensordict
 
     @property

@@ -56,6 +56,8 @@ EGO_FEATURES = 6
 N_COMMANDS = 4
 REF_FEATURES = 3
 
+STAMPS_ACROSS = 9  # drivable-area points across a lane
+
 COMMAND_FOLLOW, COMMAND_LEFT, COMMAND_RIGHT, COMMAND_STRAIGHT = range(N_COMMANDS)
 
 # Documented value ranges (also used as the observation spec bounds).
@@ -123,14 +125,18 @@ class EgoFrame:
 
     def points(self, xy: np.ndarray) -> np.ndarray:
         """[..., 2] world positions [m] -> [..., 2] ego-frame positions [m]."""
-        dx = xy[..., 0] - self.origin[0]
-        dy = xy[..., 1] - self.origin[1]
-        return np.stack((dx * self.cos + dy * self.sin, dx * self.sin - dy * self.cos), axis=-1)
+        d = xy - self.origin
+        out = np.empty(d.shape)
+        out[..., 0] = d[..., 0] * self.cos + d[..., 1] * self.sin
+        out[..., 1] = d[..., 0] * self.sin - d[..., 1] * self.cos
+        return out
 
     def vectors(self, vxy: np.ndarray) -> np.ndarray:
         """[..., 2] world vectors (e.g. velocities [m/s]) -> ego-frame vectors."""
-        vx, vy = vxy[..., 0], vxy[..., 1]
-        return np.stack((vx * self.cos + vy * self.sin, vx * self.sin - vy * self.cos), axis=-1)
+        out = np.empty(vxy.shape)
+        out[..., 0] = vxy[..., 0] * self.cos + vxy[..., 1] * self.sin
+        out[..., 1] = vxy[..., 0] * self.sin - vxy[..., 1] * self.cos
+        return out
 
     def headings(self, heading: np.ndarray) -> np.ndarray:
         """World headings [rad] -> headings relative to the ego, positive = to the ego's left."""
@@ -191,6 +197,9 @@ class LaneCache:
         self.lengths = np.asarray(lengths)  # [L] m
         self.lane_of = np.repeat(np.arange(len(self.lanes)), np.diff(self.offsets))  # [N]
         self.normal = np.stack((-np.sin(self.heading), np.cos(self.heading)), axis=-1)  # [N, 2] world "right"
+        # Drivable-area stamps: per sample, points across the lane every ~0.5 m (a 4 m lane: 9 points) [N, A, 2].
+        across = self.widths[self.lane_of][:, None] * np.linspace(-0.5, 0.5, STAMPS_ACROSS)[None, :]  # [N, A] m
+        self.stamps = self.xy[:, None, :] + across[..., None] * self.normal[:, None, :]
         tiles = np.floor(self.xy / tile_size).astype(np.int64)
         keys = tiles[:, 0] * 1_000_003 + tiles[:, 1]
         self._order = np.argsort(keys, kind="stable")
@@ -248,8 +257,8 @@ def _vehicle_states(objects: list[Any]) -> tuple[np.ndarray, np.ndarray]:
 class ObservationBuilder:
     """Builds the structured observation of one highway-env env; call `reset(env)` then `build(env)`."""
 
-    # Footprint template in units of (length, width): 0.5 m spacing for a 5 m x 2 m car, finer than a cell.
-    _FOOT_U = np.stack(np.meshgrid(np.linspace(-0.5, 0.5, 11), np.linspace(-0.5, 0.5, 5), indexing="ij"), -1).reshape(-1, 2)
+    # Footprint template in units of (length, width): 1 m x 0.5 m spacing for a 5 m x 2 m car (cells: 2 m x 1 m).
+    _FOOT_U = np.stack(np.meshgrid(np.linspace(-0.5, 0.5, 6), np.linspace(-0.5, 0.5, 5), indexing="ij"), -1).reshape(-1, 2)
 
     def __init__(self, config: ObservationConfig | None = None) -> None:
         self.config = config or ObservationConfig()
@@ -258,9 +267,6 @@ class ObservationBuilder:
         self.cell_y = (c.bev_y_range[0] - c.bev_y_range[1]) / c.bev_cols  # [m] per col
         self.map_offsets = c.map_start + c.map_spacing * np.arange(c.map_points)  # [P] m
         self.ref_distances = c.ref_spacing * (1 + np.arange(c.ref_points))  # [R] m
-        # Drivable-area stamps: along offsets (m) finer than the cells, lateral offsets in lane widths.
-        self._along = np.arange(0.0, c.lane_sample_spacing, 0.5)
-        self._across_u = np.linspace(-0.5, 0.5, 9)
         self.lanes: LaneCache | None = None
         self.frames: deque[_Frame] = deque(maxlen=c.history)
         self._ids: dict[int, int] = {}
@@ -378,22 +384,22 @@ class ObservationBuilder:
         slot_ids = now.ids[order]
         n = len(slot_ids)
         agent_ids[:n] = slot_ids
-        agents_world[:n] = np.column_stack((now.states[order, 0], now.states[order, 1], wrap_to_pi(now.states[order, 2])))
-        for t, f in enumerate(self.frames):
-            rows = np.array([f.row_of.get(int(i), -1) for i in slot_ids], dtype=np.int64)
-            present = rows >= 0
-            if not present.any():
-                continue
-            st = f.states[rows[present]]
-            xy = np.clip(frame.points(st[:, :2]), -POSITION_CLIP, POSITION_CLIP)
-            vxy = np.clip(frame.vectors(st[:, 3:5]), -VELOCITY_CLIP, VELOCITY_CLIP)
-            rel = frame.headings(st[:, 2])
-            slots = np.nonzero(present)[0]
-            agents[slots, t, 0] = 1.0
-            agents[slots, t, 1:3] = xy
-            agents[slots, t, 3:5] = vxy
-            agents[slots, t, 5] = np.cos(rel)
-            agents[slots, t, 6] = np.sin(rel)
+        agents_world[:n, :2] = now.states[order, :2]
+        agents_world[:n, 2] = wrap_to_pi(now.states[order, 2])
+        # all frames at once: rows of the slot vehicles in every frame
+        ids = np.concatenate([f.ids for f in self.frames])
+        states = np.concatenate([f.states for f in self.frames])
+        t_of = np.repeat(np.arange(T), [len(f.ids) for f in self.frames])
+        sorter = np.argsort(slot_ids)
+        pos = np.clip(np.searchsorted(slot_ids, ids, sorter=sorter), 0, n - 1)
+        hit = slot_ids[sorter[pos]] == ids
+        slot, t, st = sorter[pos[hit]], t_of[hit], states[hit]
+        rel = frame.headings(st[:, 2])
+        agents[slot, t, 0] = 1.0
+        agents[slot, t, 1:3] = np.clip(frame.points(st[:, :2]), -POSITION_CLIP, POSITION_CLIP)
+        agents[slot, t, 3:5] = np.clip(frame.vectors(st[:, 3:5]), -VELOCITY_CLIP, VELOCITY_CLIP)
+        agents[slot, t, 5] = np.cos(rel)
+        agents[slot, t, 6] = np.sin(rel)
         return agents, agents_world, agent_ids
 
     def _cells(self, ego_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -407,45 +413,36 @@ class ObservationBuilder:
     def _bev(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
         c = self.config
         bev = np.zeros((c.history, BEV_CHANNELS, c.bev_rows, c.bev_cols), dtype=np.float32)
-        # Channel 3, drivable area: stamp points across each nearby lane sample (lanes are static, so every frame
-        # drawn in the current ego frame has the same drivable area).
+        # Channel 3, drivable area: the cached stamps across each nearby lane sample (lanes are static, so every
+        # frame drawn in the current ego frame has the same drivable area).
         if len(near):
-            lanes = self.lanes
-            centre = lanes.xy[near]  # [n, 2]
-            tangent = np.stack((np.cos(lanes.heading[near]), np.sin(lanes.heading[near])), -1)
-            across = lanes.widths[lanes.lane_of[near]][:, None] * self._across_u[None, :]  # [n, A] m
-            pts = (
-                centre[:, None, None, :]
-                + self._along[None, :, None, None] * tangent[:, None, None, :]
-                + across[:, None, :, None] * lanes.normal[near][:, None, None, :]
-            ).reshape(-1, 2)
-            row, col, inside = self._cells(frame.points(pts))
+            row, col, inside = self._cells(frame.points(self.lanes.stamps[near].reshape(-1, 2)))
             bev[:, 3, row[inside], col[inside]] = 1.0
-        # Channels 0-2 per frame: footprints of the other vehicles and of static obstacles.
+        # Channels 0-2: footprints of the other vehicles and static obstacles of all frames, in one pass.
+        states = np.concatenate([np.concatenate((f.states, f.obstacles)) for f in self.frames])  # [n, 5]
+        if not len(states):
+            return bev
+        sizes = np.concatenate([np.concatenate((f.sizes, f.obstacle_sizes)) for f in self.frames])
+        t_of = np.repeat(np.arange(c.history), [len(f.states) + len(f.obstacles) for f in self.frames])
+        d = states[:, :2] - frame.origin
+        keep = (d * d).sum(-1) <= (c.map_radius + 10.0) ** 2
+        if not keep.any():
+            return bev
+        states, sizes, t_of = states[keep], sizes[keep], t_of[keep]
+        local = self._FOOT_U[None, :, :] * sizes[:, None, :]  # [n, F, 2] vehicle frame (m)
+        ch, sh = np.cos(states[:, 2])[:, None], np.sin(states[:, 2])[:, None]
+        wx = states[:, 0:1] + local[..., 0] * ch - local[..., 1] * sh
+        wy = states[:, 1:2] + local[..., 0] * sh + local[..., 1] * ch
+        pts = frame.points(np.stack((wx, wy), -1).reshape(-1, 2))
         ego_v = self.frames[-1].ego[3:5]
-        radius2 = (c.map_radius + 10.0) ** 2
-        for t, f in enumerate(self.frames):
-            states = np.concatenate((f.states, f.obstacles)) if len(f.obstacles) else f.states
-            sizes = np.concatenate((f.sizes, f.obstacle_sizes)) if len(f.obstacles) else f.sizes
-            if not len(states):
-                continue
-            d = states[:, :2] - frame.origin
-            keep = (d * d).sum(-1) <= radius2
-            if not keep.any():
-                continue
-            states, sizes = states[keep], sizes[keep]
-            local = self._FOOT_U[None, :, :] * sizes[:, None, :]  # [n, F, 2] vehicle frame (m)
-            ch, sh = np.cos(states[:, 2])[:, None], np.sin(states[:, 2])[:, None]
-            wx = states[:, 0:1] + local[..., 0] * ch - local[..., 1] * sh
-            wy = states[:, 1:2] + local[..., 0] * sh + local[..., 1] * ch
-            pts = frame.points(np.stack((wx, wy), -1).reshape(-1, 2))
-            rel_v = np.clip(frame.vectors(states[:, 3:5] - ego_v) / c.bev_velocity_scale, -1.0, 1.0)  # [n, 2]
-            rel_v = np.repeat(rel_v, local.shape[1], axis=0)
-            row, col, inside = self._cells(pts)
-            row, col = row[inside], col[inside]
-            bev[t, 0, row, col] = 1.0
-            bev[t, 1, row, col] = rel_v[inside, 0]
-            bev[t, 2, row, col] = rel_v[inside, 1]
+        rel_v = np.clip(frame.vectors(states[:, 3:5] - ego_v) / c.bev_velocity_scale, -1.0, 1.0)  # [n, 2]
+        n_foot = local.shape[1]
+        row, col, inside = self._cells(pts)
+        owner = np.repeat(np.arange(len(states)), n_foot)[inside]
+        row, col, t = row[inside], col[inside], t_of[owner]
+        bev[t, 0, row, col] = 1.0
+        bev[t, 1, row, col] = rel_v[owner, 0]
+        bev[t, 2, row, col] = rel_v[owner, 1]
         return bev
 
     def _map(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
@@ -457,21 +454,21 @@ class ObservationBuilder:
         d = lanes.xy[near] - frame.origin
         order = near[np.argsort((d * d).sum(-1), kind="stable")]
         lane_ids, first = np.unique(lanes.lane_of[order], return_index=True)
-        nearest_lanes = lane_ids[np.argsort(first)][: c.map_lanes]
-        nearest_sample = order[np.sort(first)][: c.map_lanes]
-        for m, (lane, sample) in enumerate(zip(nearest_lanes, nearest_sample)):
-            s = lanes.s[sample] + self.map_offsets  # [P] m
-            valid = (s >= -1e-6) & (s <= lanes.lengths[lane] + 1e-6)
-            if not valid.any():
-                continue
-            n_samples = lanes.offsets[lane + 1] - lanes.offsets[lane]
-            k = np.clip(np.rint(s / lanes.spacing).astype(np.int64), 0, n_samples - 1) + lanes.offsets[lane]
-            xy = np.clip(frame.points(lanes.xy[k]), -POSITION_CLIP, POSITION_CLIP)
-            rel = frame.headings(lanes.heading[k])
-            out[m, :, 0] = valid
-            out[m, :, 1:3] = xy * valid[:, None]
-            out[m, :, 3] = np.cos(rel) * valid
-            out[m, :, 4] = np.sin(rel) * valid
+        rank = np.argsort(first)[: c.map_lanes]
+        lane = lane_ids[rank]  # [m] nearest lanes, nearest first
+        sample = order[first[rank]]  # [m] each lane's sample nearest to the ego
+        m = len(lane)
+        s = lanes.s[sample][:, None] + self.map_offsets[None, :]  # [m, P] m along each lane
+        valid = (s >= -1e-6) & (s <= lanes.lengths[lane][:, None] + 1e-6)
+        n_samples = (lanes.offsets[lane + 1] - lanes.offsets[lane])[:, None]
+        k = np.clip(np.rint(s / lanes.spacing).astype(np.int64), 0, n_samples - 1) + lanes.offsets[lane][:, None]
+        xy = np.clip(frame.points(lanes.xy[k]), -POSITION_CLIP, POSITION_CLIP)  # [m, P, 2]
+        rel = frame.headings(lanes.heading[k])
+        v = valid.astype(np.float32)
+        out[:m, :, 0] = v
+        out[:m, :, 1:3] = xy * v[..., None]
+        out[:m, :, 3] = np.cos(rel) * v
+        out[:m, :, 4] = np.sin(rel) * v
         return out
 
     # ------------------------------------------------------------------ navigation
@@ -522,7 +519,8 @@ class ObservationBuilder:
         index = tuple(getattr(ego, "target_lane_index", None) or ego.lane_index)
         lane = network.get_lane(index)
         s = float(lane.local_coordinates(ego.position)[0])
-        for r, distance in enumerate(self.ref_distances):
+        world = []
+        for distance in self.ref_distances:
             target = s + distance
             while lane is not None and target > lane.length:
                 target -= lane.length
@@ -530,9 +528,11 @@ class ObservationBuilder:
                 lane = network.get_lane(index) if index is not None else None
             if lane is None:
                 break
-            s_here = target
-            xy = frame.points(np.asarray(lane.position(s_here, 0.0), dtype=np.float64))
-            out[r] = (1.0, *np.clip(xy, -POSITION_CLIP, POSITION_CLIP))
+            world.append(lane.position(target, 0.0))
             # keep walking from this lane for the next reference point
-            s = s_here - distance
+            s = target - distance
+        if world:
+            n = len(world)
+            out[:n, 0] = 1.0
+            out[:n, 1:] = np.clip(frame.points(np.asarray(world, dtype=np.float64)), -POSITION_CLIP, POSITION_CLIP)
         return out

@@ -1,0 +1,254 @@
+"""make_env over every registered scenario: specs, determinism, ranges, action mask, penalty, errors."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from envs import SCENARIOS, make_env
+from envs.make import FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER, ScenarioWrapper
+from envs.observation import ObservationConfig
+
+ALL = list(SCENARIOS)
+OBS_KEYS = ["bev", "agents", "map", "ego", ("nav", "command"), ("nav", "ref_points")]
+FACT_KEYS = ["crashed", "speed", "on_road", "arrived", "route_progress", "ego_world", "agents_world", "agent_ids"]
+ACTIONS = [FASTER, IDLE, LANE_LEFT, SLOWER, LANE_RIGHT, IDLE, FASTER]
+
+
+def wrapper_of(env) -> ScenarioWrapper:
+    return env.base_env._env
+
+
+def road_env(env):
+    return wrapper_of(env).env.unwrapped
+
+
+def run_actions(env, actions, td=None):
+    """Step `actions` (stopping at done); returns the stacked transitions."""
+    td = env.reset() if td is None else td
+    out = []
+    for a in actions:
+        td["action"] = torch.tensor(a)
+        td = env.step(td)
+        out.append(td.clone())
+        if td["next", "done"].item():
+            break
+        td = env.step_mdp(td)
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_specs_and_contract_keys(name):
+    env = make_env(name, seed=0)
+    check_env_specs(env, seed=0)
+    td = env.reset()
+    shapes = {"bev": (4, 4, 32, 32), "agents": (8, 4, 7), "map": (6, 12, 5), "ego": (4, 6),
+              ("nav", "command"): (4,), ("nav", "ref_points"): (5, 3), "action_mask": (5,),
+              "crashed": (1,), "speed": (1,), "on_road": (1,), "arrived": (1,), "route_progress": (1,),
+              "ego_world": (3,), "agents_world": (8, 3), "agent_ids": (8,)}
+    for key, shape in shapes.items():
+        assert tuple(td[key].shape) == shape, key
+    assert td["action_mask"].dtype == torch.bool and td["crashed"].dtype == torch.bool
+    assert td["agent_ids"].dtype == torch.int64
+    step = env.rand_step(td)
+    for key in ("env_reward", "collision_penalty", "reward"):
+        assert step["next", key].shape == (1,)
+    assert env.action_spec.n == 5
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_seeded_rollouts_are_deterministic(name):
+    def rollout(global_seed):
+        random.seed(global_seed)  # python's and numpy's global RNGs must not matter
+        np.random.seed(global_seed)
+        torch.manual_seed(global_seed)
+        env = make_env(name, seed=7)
+        return run_actions(env, ACTIONS)
+
+    a, b = rollout(1), rollout(2)
+    assert a.batch_size == b.batch_size
+    for key in a.keys(True, True):
+        assert torch.equal(a[key], b[key]), key
+    # re-seeding the same env reproduces its first observation
+    env = make_env(name, seed=7)
+    first = env.reset()
+    env.rand_step(first)
+    env.set_seed(7)
+    again = env.reset()
+    for key in OBS_KEYS:
+        assert torch.equal(first[key], again[key]), key
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_observations_finite_and_in_documented_ranges(name):
+    env = make_env(name, seed=1)
+    spec = env.observation_spec
+    rollout = run_actions(env, [FASTER, LANE_LEFT, IDLE, LANE_RIGHT, SLOWER, IDLE])
+    for td in (rollout, rollout["next"]):
+        for key in OBS_KEYS:
+            value = td[key]
+            assert torch.isfinite(value).all(), key
+            assert spec[key].is_in(value[0]), key
+            assert all(spec[key].is_in(v) for v in value), key
+        bev = td["bev"]
+        assert set(bev[:, :, 0].unique().tolist()) <= {0.0, 1.0}
+        assert set(bev[:, :, 3].unique().tolist()) <= {0.0, 1.0}
+        assert (bev[:, -1, 3].sum((-1, -2)) > 0).all(), "drivable area must not be empty"
+        assert ((td["route_progress"] >= 0) & (td["route_progress"] <= 1)).all()
+        # absent agents are all-zero rows with id -1; present ones have their world pose
+        present = td["agents"][:, :, -1, 0] > 0
+        assert torch.equal(present, td["agent_ids"] >= 0)
+        assert (td["agents"][~present] == 0).all()
+        # map: invalid points are all zero; at least one lane point is valid
+        valid = td["map"][..., 0] > 0
+        assert (td["map"][~valid] == 0).all() and valid.any()
+        command = td["nav", "command"]
+        assert torch.equal(command.sum(-1), torch.ones(command.shape[0]))
+    assert rollout["route_progress"][0].item() == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_action_mask_matches_the_road(name):
+    env = make_env(name, seed=2)
+    road = road_env(env)
+    td = env.reset()
+    for a in [LANE_LEFT, LANE_LEFT, FASTER, LANE_RIGHT, LANE_RIGHT, LANE_RIGHT, SLOWER]:
+        mask = td["action_mask"]
+        ego = road.vehicle
+        assert mask[IDLE]
+        lane_id = ego.lane_index[2]
+        n_lanes = len(road.road.network.graph[ego.lane_index[0]][ego.lane_index[1]])
+        if lane_id == 0:
+            assert not mask[LANE_LEFT]
+        if lane_id == n_lanes - 1:
+            assert not mask[LANE_RIGHT]
+        if not SCENARIOS[name].lane_changes:
+            assert not mask[LANE_LEFT] and not mask[LANE_RIGHT]
+        assert bool(mask[FASTER]) == (ego.speed_index < len(ego.target_speeds) - 1)
+        assert bool(mask[SLOWER]) == (ego.speed_index > 0)
+        # a masked action runs as IDLE: same target lane and target speed as IDLE would keep
+        before = (tuple(ego.target_lane_index), ego.speed_index)
+        td["action"] = torch.tensor(a)
+        td = env.step(td)
+        if not mask[a]:
+            assert wrapper_of(env).executed_action == IDLE
+            assert ego.speed_index == before[1]
+            assert tuple(ego.target_lane_index)[2] == before[0][2]
+        if td["next", "done"].item():
+            break
+        td = env.step_mdp(td)
+
+
+def test_intersection_never_offers_lane_changes():
+    assert not SCENARIOS["intersection"].lane_changes
+    rollout = make_env("intersection", seed=3).rollout(8)
+    assert not rollout["action_mask"][:, [LANE_LEFT, LANE_RIGHT]].any()
+    assert not rollout["next", "action_mask"][:, [LANE_LEFT, LANE_RIGHT]].any()
+
+
+def _block_the_road(env, ahead: float = 12.0):
+    """Put a stopped car `ahead` m in front of the ego, in its lane."""
+    from highway_env.vehicle.kinematics import Vehicle
+
+    road = road_env(env)
+    ego = road.vehicle
+    s = ego.lane.local_coordinates(ego.position)[0] + ahead
+    blocker = Vehicle(road.road, ego.lane.position(s, 0.0), heading=ego.lane.heading_at(s), speed=0.0)
+    blocker.route = [blocker.lane_index]  # intersection-v0 deletes route-less vehicles
+    road.road.vehicles.append(blocker)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_collision_penalty_exactly_on_the_crash_step(name):
+    coef = 2.5
+    env = make_env(name, seed=4, collision_penalty=coef)
+    td = env.reset()
+    _block_the_road(env)
+    rollout = run_actions(env, [FASTER] * 6, td)
+    nxt = rollout["next"]
+    crashed = nxt["crashed"].squeeze(-1)
+    assert crashed.any(), "the blocker must be hit"
+    crash_step = int(crashed.nonzero()[0])
+    assert nxt["terminated"][crash_step].item()
+    expected = torch.zeros(len(crashed))
+    expected[crash_step] = -coef
+    torch.testing.assert_close(nxt["collision_penalty"].squeeze(-1), expected)
+    torch.testing.assert_close(nxt["reward"], nxt["env_reward"] + nxt["collision_penalty"])
+    assert not rollout["crashed"].any()  # the step before is crash-free
+    assert nxt["episode_reward"][-1].item() == pytest.approx(nxt["reward"].sum().item(), abs=1e-5)
+
+
+def test_no_penalty_without_crash_and_zero_coefficient():
+    env = make_env("highway", seed=5)
+    rollout = run_actions(env, [SLOWER, IDLE, IDLE])
+    if not rollout["next", "crashed"].any():
+        assert (rollout["next", "collision_penalty"] == 0).all()
+        torch.testing.assert_close(rollout["next", "reward"], rollout["next", "env_reward"])
+    env = make_env("highway", seed=4, collision_penalty=0.0)
+    td = env.reset()
+    _block_the_road(env)
+    rollout = run_actions(env, [FASTER] * 6, td)
+    assert rollout["next", "crashed"].any()
+    assert (rollout["next", "collision_penalty"] == 0).all()
+
+
+def test_unknown_scenario_lists_valid_names():
+    with pytest.raises(ValueError) as err:
+        make_env("autobahn")
+    for name in SCENARIOS:
+        assert name in str(err.value)
+
+
+def test_unknown_override_key_lists_valid_keys():
+    with pytest.raises(ValueError) as err:
+        make_env("highway", overrides={"lane_count": 4})
+    assert "lane_count" in str(err.value) and "lanes_count" in str(err.value) and "vehicles_density" in str(err.value)
+
+
+def test_overrides_reach_highway_env():
+    env = make_env("highway", seed=0, overrides={"lanes_count": 2, "vehicles_count": 5})
+    env.reset()
+    road = road_env(env)
+    assert road.config["lanes_count"] == 2
+    assert len(road.road.network.graph["0"]["1"]) == 2
+
+
+def test_obs_config_changes_shapes():
+    env = make_env("roundabout", seed=0, obs_config={"agents_count": 3, "history": 2, "map_lanes": 4})
+    td = env.reset()
+    assert td["agents"].shape == (3, 2, 7) and td["bev"].shape == (2, 4, 32, 32)
+    assert td["map"].shape == (4, 12, 5) and td["agents_world"].shape == (3, 3)
+    check_env_specs(env, seed=0)
+
+
+class FixedDemonstrator:
+    """Stands in for envs.demonstrator: prefers SLOWER when available, else IDLE."""
+
+    def __init__(self) -> None:
+        self.resets = 0
+
+    def reset(self) -> None:
+        self.resets += 1
+
+    def act(self, env_unwrapped) -> int:
+        return SLOWER if SLOWER in env_unwrapped.action_type.get_available_actions() else IDLE
+
+
+def test_expert_labels_from_an_injected_demonstrator():
+    demo = FixedDemonstrator()
+    env = make_env("merge", seed=0, expert_labels=True, demonstrator=demo)
+    check_env_specs(env, seed=0)
+    rollout = env.rollout(4)
+    assert rollout["expert_action"].dtype == torch.int64 and rollout["expert_action"].shape == (4,)
+    assert set(rollout["expert_action"].tolist()) <= {SLOWER, IDLE}
+    assert demo.resets >= 1
+    assert "expert_action" not in make_env("merge", seed=0).reset().keys()
+
+
+def test_bad_demonstrator_object_is_rejected():
+    with pytest.raises(ValueError, match="reset"):
+        make_env("highway", expert_labels=True, demonstrator=object())

@@ -1,0 +1,123 @@
+"""`expertad-bench env`: observation overhead per scenario, and 1- vs 2-worker collector scaling.
+
+Overhead: per scenario, the bare highway-env `env.step` (cheap built-in observation, the simulator only)
+and our full TorchRL `env.step` (simulator + structured observation + facts + transforms) are stepped
+alternately (raw, ours, raw, ours, ...) with the same seed and the IDLE action, after a warm-up. Printed:
+median step times [ms], the observation builder's own median time, and the overhead ratios
+(ours - raw) / raw and builder / raw.
+
+Scaling: `MultiSyncCollector` with 1 and with 2 worker processes (random policy), alternated, frames/s
+medians and their ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import statistics
+import time
+
+import torch
+
+from envs.make import IDLE, env_factory, make_env, make_raw_env
+from envs.scenarios import SCENARIOS
+
+
+def _time_overhead(name: str, steps: int, warmup: int, seed: int) -> dict[str, float]:
+    raw = make_raw_env(name)
+    raw.reset(seed=seed)
+    ours = make_env(name, seed=seed)
+    wrapper = ours.base_env._env
+    builder = wrapper.builder
+    build_times: list[float] = []
+    original_build = builder.build
+
+    def timed_build(env):  # the builder's own share of our step
+        t0 = time.perf_counter()
+        out = original_build(env)
+        build_times.append(time.perf_counter() - t0)
+        return out
+
+    builder.build = timed_build
+    td = ours.reset()
+    raw_times, our_times = [], []
+    for i in range(warmup + steps):
+        t0 = time.perf_counter()
+        _, _, terminated, truncated, _ = raw.step(IDLE)
+        t_raw = time.perf_counter() - t0
+        if terminated or truncated:
+            raw.reset()
+        td["action"] = torch.tensor(IDLE)
+        t0 = time.perf_counter()
+        td = ours.step(td)
+        t_ours = time.perf_counter() - t0
+        td = ours.step_mdp(td) if not td["next", "done"].item() else ours.reset()
+        if i >= warmup:
+            raw_times.append(t_raw)
+            our_times.append(t_ours)
+    builds = build_times[warmup:] or build_times
+    raw_ms = 1e3 * statistics.median(raw_times)
+    ours_ms = 1e3 * statistics.median(our_times)
+    build_ms = 1e3 * statistics.median(builds)
+    raw.close()
+    ours.close()
+    return {"raw_ms": raw_ms, "ours_ms": ours_ms, "build_ms": build_ms,
+            "overhead": (ours_ms - raw_ms) / raw_ms, "build_ratio": build_ms / raw_ms}
+
+
+def _collector_fps(name: str, workers: int, frames: int, batches: int, seed: int) -> list[float]:
+    from torchrl.collectors import MultiSyncCollector
+
+    factories = [functools.partial(env_factory, name, seed=seed + w) for w in range(workers)]
+    collector = MultiSyncCollector(factories, policy=None, frames_per_batch=frames, total_frames=-1)
+    rates = []
+    try:
+        it = iter(collector)
+        next(it)  # warm-up batch (worker start, first resets)
+        for _ in range(batches):
+            t0 = time.perf_counter()
+            batch = next(it)
+            rates.append(batch.numel() / (time.perf_counter() - t0))
+    finally:
+        collector.shutdown()
+    return rates
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="expertad-bench env", description=__doc__.splitlines()[0])
+    parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenario names")
+    parser.add_argument("--steps", type=int, default=30, help="timed steps per scenario (each of raw and ours)")
+    parser.add_argument("--warmup", type=int, default=3)
+    parser.add_argument("--collector-scenario", default="highway")
+    parser.add_argument("--frames", type=int, default=80, help="frames per collector batch")
+    parser.add_argument("--batches", type=int, default=2, help="timed batches per collector and round")
+    parser.add_argument("--rounds", type=int, default=2, help="1-worker/2-worker alternations")
+    parser.add_argument("--skip-collector", action="store_true")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    names = [n for n in args.scenarios.split(",") if n]
+    for n in names + [args.collector_scenario]:
+        if n not in SCENARIOS:
+            parser.error(f"unknown scenario {n!r}; valid: {', '.join(SCENARIOS)}")
+
+    print(f"observation overhead (median of {args.steps} interleaved steps, IDLE action, 1 torch thread)")
+    print(f"{'scenario':<16} {'raw ms':>8} {'ours ms':>8} {'build ms':>9} {'overhead':>9} {'build/raw':>10}")
+    for name in names:
+        r = _time_overhead(name, args.steps, args.warmup, args.seed)
+        print(f"{name:<16} {r['raw_ms']:8.2f} {r['ours_ms']:8.2f} {r['build_ms']:9.3f} "
+              f"{100 * r['overhead']:8.1f}% {100 * r['build_ratio']:9.1f}%", flush=True)
+
+    if not args.skip_collector:
+        one, two = [], []
+        for _ in range(args.rounds):
+            one += _collector_fps(args.collector_scenario, 1, args.frames, args.batches, args.seed)
+            two += _collector_fps(args.collector_scenario, 2, args.frames, args.batches, args.seed)
+        f1, f2 = statistics.median(one), statistics.median(two)
+        print(f"\nMultiSyncCollector on {args.collector_scenario!r}, random policy, {args.frames} frames/batch")
+        print(f"1 worker: {f1:.1f} frames/s   2 workers: {f2:.1f} frames/s   scaling: {f2 / f1:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
