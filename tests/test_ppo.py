@@ -143,3 +143,192 @@ def test_dense_model_gets_no_switch_term():
     loss = ExpertPPOLoss(actor, value, switch_coeff=0.5)
     out = loss(random_batch(actor))
     assert "loss_switch" not in out.keys()
+
+
+# ============================================================================================
+# The trainer end to end (tiny model, tiny batches, short episodes; in-process collector)
+
+import functools  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from torchrl.envs import Transform  # noqa: E402
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+TINY_MODEL = {"kind": "expert", "d_model": 16, "heads": 2, "tau": 8, "planner_hidden": 32, "bev_hidden": 4,
+              "top_k": 2}
+FPB = 16
+
+
+def make_cfg(run_dir, *overrides):
+    from hydra import compose, initialize_config_dir
+
+    base = [
+        f"run_dir={run_dir}",
+        "model.d_model=16", "+model.heads=2", "+model.tau=8", "+model.planner_hidden=32", "+model.bev_hidden=4",
+        "model.top_k=2",
+        f"train.total_frames={2 * FPB}", "train.warmup_frames=0", f"train.actor_ramp_frames={FPB}",
+        f"collector.frames_per_batch={FPB}", "collector.async=false",
+        "optim.mini_batch_size=8", "optim.num_epochs=2",
+        "logger.eval_interval_frames=0", "logger.progress_bar=false", "logger.eval_episodes=1",
+        f"checkpoint.interval_frames={FPB}",
+        "+env.overrides.vehicles_count=8", "+env.overrides.duration=8",
+    ]
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
+        return compose("ppo_finetune", overrides=base + list(overrides))
+
+
+def write_bc_checkpoint(path):
+    from policies import make_actor_critic_from_config, save_policy
+    from policies.actor_critic import DEFAULT_OBS_SHAPES
+
+    torch.manual_seed(123)
+    actor, _ = make_actor_critic_from_config(TINY_MODEL, DEFAULT_OBS_SHAPES)
+    save_policy(path, actor, kind="bc", counters={"epochs": 1}, config={"note": "test"})
+    return actor
+
+
+def model_tensors(path):
+    from trainers.checkpoint import load_checkpoint
+
+    return load_checkpoint(path)[0]["model"]
+
+
+def test_two_iterations_end_to_end(tmp_path):
+    from trainers.checkpoint import load_checkpoint
+    from trainers.ppo_finetune import train
+
+    init = tmp_path / "bc.pt"
+    write_bc_checkpoint(init)
+    cfg = make_cfg(tmp_path / "run", f"init={init}", f"logger.eval_interval_frames={2 * FPB}",
+                   "logger.eval_at_start=false", "loss.kl_bc_coeff=0.1")
+    summary = train(cfg)
+    assert summary["counters"]["frames"] == 2 * FPB and summary["counters"]["iterations"] == 2
+    tensors, meta = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt", kind="ppo")
+    assert {"model", "optim", "rng"} <= set(tensors) and meta["model_kind"] == "expert"
+    _, best_meta = load_checkpoint(tmp_path / "run" / "checkpoints" / "best.pt", kind="ppo")
+    assert best_meta["counters"]["frames"] == 2 * FPB
+    metrics = summary["last_metrics"]
+    for key in ("train/approx_kl", "train/clip_fraction", "train/explained_variance", "train/entropy",
+                "train/switch_loss", "train/routing_entropy", "train/expert_load_0", "train/kl_bc",
+                "train/env_reward_per_step", "train/collision_penalty_per_step", "time/fps", "eval/driving_score"):
+        assert key in metrics, key
+    scalars = tmp_path / "run" / "logs" / "ppo_finetune" / "scalars"
+    assert (scalars / "train" / "approx_kl.csv").exists() and (scalars / "eval" / "driving_score.csv").exists()
+
+
+def test_actor_frozen_during_critic_warmup(tmp_path):
+    from trainers.ppo_finetune import train
+
+    init = tmp_path / "bc.pt"
+    write_bc_checkpoint(init)
+    before = model_tensors(init)
+    train(make_cfg(tmp_path / "run", f"init={init}", "train.warmup_frames=1000"))
+    after = model_tensors(tmp_path / "run" / "checkpoints" / "last.pt")
+    changed = [k for k in before if not torch.equal(before[k], after[k])]
+    assert changed, "the critic learned nothing during the warm-up"
+    assert all(k.startswith("value.") for k in changed), f"non-critic parameters changed: {changed}"
+
+
+def test_resume_repeats_an_uninterrupted_run(tmp_path):
+    from trainers.checkpoint import load_checkpoint
+    from trainers.ppo_finetune import train
+
+    extra = ["collector.reset_at_each_iter=true", "loss.entropy_coeff=0.01"]
+    train(make_cfg(tmp_path / "straight", f"train.total_frames={3 * FPB}", *extra))
+    train(make_cfg(tmp_path / "resumed", f"train.total_frames={2 * FPB}", *extra))
+    summary = train(make_cfg(tmp_path / "resumed", f"train.total_frames={3 * FPB}", *extra))
+    assert summary["counters"]["iterations"] == 3
+    a, _ = load_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pt")
+    b, _ = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
+    for key in a["model"]:
+        assert torch.equal(a["model"][key], b["model"][key]), key
+    assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
+
+
+class _RaiseAfter(Transform):
+    """Simulates a simulator crash on the (n+1)-th step."""
+
+    def __init__(self, n: int):
+        super().__init__()
+        self.n, self.count = n, 0
+
+    def _step(self, tensordict, next_tensordict):
+        self.count += 1
+        if self.count > self.n:
+            raise RuntimeError("simulated simulator crash")
+        return next_tensordict
+
+
+def failing_env_factory(name, *, after, **kwargs):
+    from envs.make import env_factory
+
+    env = env_factory(name, **kwargs)
+    env.append_transform(_RaiseAfter(after))
+    return env
+
+
+def test_failing_env_stops_training_and_keeps_the_last_checkpoint(tmp_path):
+    from trainers.checkpoint import load_checkpoint
+    from trainers.ppo_finetune import train
+    from trainers.ppo_utils import EnvironmentFailure
+
+    cfg = make_cfg(tmp_path / "run", f"train.total_frames={4 * FPB}")
+    with pytest.raises(EnvironmentFailure, match="simulated simulator crash") as info:
+        train(cfg, env_factory=functools.partial(failing_env_factory, after=FPB + 3))
+    assert "last checkpoint left intact" in str(info.value)
+    ckpt_dir = tmp_path / "run" / "checkpoints"
+    _, meta = load_checkpoint(ckpt_dir / "last.pt", kind="ppo")
+    assert meta["counters"]["frames"] == FPB  # the iteration before the failure
+    assert not [p for p in ckpt_dir.iterdir() if p.suffix == ".tmp"]
+
+
+def _never_called(*args, **kwargs):
+    raise AssertionError("an env was started before the config was validated")
+
+
+@pytest.mark.parametrize("override, message", [
+    ("model.top_k=9", "top_k"),
+    ("collector.frames_per_batch=0", "collector.frames_per_batch=0"),
+    ("collector.frames_per_batch=-4", "collector.frames_per_batch=-4"),
+    ("optim.mini_batch_size=64", "optim.mini_batch_size=64"),
+    ("env.scenarios=[nowhere]", "unknown scenario"),
+    ("loss.clip_epsilon=0", "loss.clip_epsilon"),
+])
+def test_invalid_config_rejected_before_any_env(tmp_path, override, message):
+    from trainers.ppo_finetune import train
+    from trainers.ppo_utils import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        train(make_cfg(tmp_path / "run", override), env_factory=_never_called)
+
+
+def test_collision_penalty_on_exactly_the_crash_step(tmp_path):
+    """Through the PPO pipeline's own factories (env fns, collector, actor)."""
+    from policies import make_actor_critic_from_config
+    from policies.actor_critic import DEFAULT_OBS_SHAPES
+    from trainers.ppo_utils import episode_stats, make_collector, make_env_fns
+
+    coef = 2.5
+    cfg = make_cfg(tmp_path / "run", f"env.collision_penalty={coef}", "+env.overrides.vehicles_density=3",
+                   "collector.frames_per_batch=48")
+    torch.manual_seed(0)
+    actor, _ = make_actor_critic_from_config(TINY_MODEL, DEFAULT_OBS_SHAPES)
+    collector = make_collector(cfg, make_env_fns(cfg), actor, total_frames=48 * 4)
+    crashes = 0
+    try:
+        for data in collector:
+            nxt = data["next"]
+            penalty, reward, env_reward = (nxt[k].reshape(-1) for k in ("collision_penalty", "reward", "env_reward"))
+            new_crash = nxt["crashed"].reshape(-1) & ~data["crashed"].reshape(-1)
+            assert torch.equal(penalty, torch.where(new_crash, -coef, 0.0))
+            assert torch.allclose(reward, env_reward + penalty)
+            # every crash ends its episode, and a crash step is exactly where the penalty is
+            assert bool(nxt["done"].reshape(-1)[new_crash].all())
+            stats = episode_stats(data)
+            assert stats["train/crashes"] == float(new_crash.sum())
+            crashes += int(new_crash.sum())
+            if crashes >= 2:
+                break
+    finally:
+        collector.shutdown()
+    assert crashes >= 1, "no crash happened; the test did not exercise the penalty"
