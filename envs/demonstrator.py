@@ -72,6 +72,12 @@ class DriverParams:
     crossing_horizon: float = 0.0  # [s] extra check horizon against crossing traffic (junctions)
     exit_lane_bias: float = 0.0  # [m/s2] MOBIL bias toward the exit lane (exit)
     look_range: float = 120.0  # [m] vehicles farther than this are ignored
+    return_gap: float = 8.0  # [m] two-way: distance ahead of a passed vehicle before pulling back in
+    lane_change_time: float = 1.5  # [s] two-way: time to move back into our lane
+    oncoming_margin: float = 1.5  # [s] two-way: spare time before meeting oncoming traffic
+    forced_margin: float = 0.5  # [s] two-way: the same when staying behind is impossible
+    harbour_wait: float = 6.0  # [s] two-way: time a gap between passed vehicles must let us wait in it
+    commit_horizon: float = 2.0  # [s] two-way: while overtaking, oncoming traffic is checked this far only
 
 
 SCENARIO_PARAMS: dict[str, DriverParams] = {
@@ -231,14 +237,79 @@ class RuleDemonstrator:
         else:
             longitudinal = [IDLE, SLOWER, FASTER]
         order = [a for _, a in lateral] + longitudinal + [LANE_RIGHT, LANE_LEFT]
-        if self.scenario.name == "two-way" and lane_idx[2] == 0:
-            # In the oncoming lane: return to our lane as soon as the safety check allows.
-            order = [LANE_RIGHT, FASTER] + order
+        self._committed = False
+        if self.scenario.name == "two-way":
+            if lane_idx[2] == 0 or ego.lane_index[2] == 0:
+                # In the oncoming lane: return to our lane as soon as the safety check allows; while
+                # the pass can still be completed, commit to it (only imminent oncoming conflicts count).
+                self._committed = self._overtake_feasible(env, forced=True)
+                order = [LANE_RIGHT, FASTER, IDLE] + order
+            elif not self._overtake_feasible(env, forced=ego.speed_index == 0 and acc_here < p.slower_threshold):
+                order = [a for a in order if a != LANE_LEFT]
+            elif acc_here < p.faster_threshold:
+                order = [LANE_LEFT] + order
         seen: list[int] = []
         for a in order:
             if a in avail and a not in seen:
                 seen.append(a)
         return seen
+
+    def _overtake_feasible(self, env: Any, forced: bool = False) -> bool:
+        """Two-way: can we pass the vehicles ahead and be back in our lane before oncoming traffic arrives?
+
+        The ego passes at its top target speed and pulls back in `return_gap` metres ahead of the
+        last vehicle it passes, into a gap where it can wait `harbour_wait` seconds (or past the last vehicle);
+        the meeting time with every oncoming vehicle must exceed the pass time plus
+        `oncoming_margin` (`forced_margin` when the ego is already at its lowest target speed and
+        closing in, or already out in the oncoming lane: then pulling out/going on is the lesser risk).
+        """
+        p = self.params
+        ego = env.vehicle
+        road = env.road
+        _from, _to, _ = ego.lane_index
+        own = road.network.get_lane((_from, _to, len(road.network.graph[_from][_to]) - 1))  # our (right) lane
+        s_ego = own.local_coordinates(ego.position)[0]
+        v_pass = max(float(ego.target_speeds[-1]), ego.speed)
+        v_min = float(ego.target_speeds[0])
+        ahead, oncoming = [], []
+        for v in road.vehicles:
+            if v is ego:
+                continue
+            s_v, lat_v = own.local_coordinates(v.position)
+            if abs(_wrap(v.heading - ego.heading)) > np.pi / 2:
+                if s_v > s_ego - VEHICLE_LENGTH:
+                    oncoming.append((s_v, v.speed))
+            elif abs(lat_v) < 2.0 and s_v > s_ego - VEHICLE_LENGTH:
+                ahead.append((s_v, v.speed))
+        if not ahead:
+            return ego.lane_index[2] == 0  # nothing to overtake from our lane; out there: go back
+        ahead.sort()
+        t_pass = None
+        for i, (s_i, v_i) in enumerate(ahead):
+            if s_i - s_ego > p.look_range:
+                break
+            closing = v_pass - v_i
+            if closing < 2.0:
+                return False  # cannot out-pace it
+            t_i = max(s_i - s_ego + VEHICLE_LENGTH + p.return_gap, 0.0) / closing
+            if i + 1 == len(ahead):
+                t_pass = t_i + p.lane_change_time
+                break
+            next_s, next_v = ahead[i + 1]
+            # A gap is a harbour if the ego fits in and, following at its lowest target speed, can
+            # wait there `harbour_wait` seconds before closing in on the next vehicle.
+            need = 2 * VEHICLE_LENGTH + 2 * p.return_gap + max(v_min - next_v, 0.0) * p.harbour_wait
+            if (next_s + next_v * t_i) - (s_i + v_i * t_i) > need:
+                t_pass = t_i + p.lane_change_time
+                break
+        if t_pass is None:
+            return False
+        margin = p.forced_margin if forced else p.oncoming_margin
+        for s_o, v_o in oncoming:
+            t_meet = (s_o - s_ego) / max(v_pass + v_o, 1.0)
+            if t_meet < t_pass + margin:
+                return False
+        return True
 
     def _lane_bias(self, env: Any, ego: Any, side: Any, delta: int) -> float:
         p = self.params
@@ -356,9 +427,11 @@ class RuleDemonstrator:
             mx = p.margin_long0 + p.margin_long_rate * times
             my = p.margin_lat0 + p.margin_lat_rate * times
             limit = len(times)
-            if oncoming and p.oncoming_horizon == 0 and not crossing:
-                pass
+            if oncoming and getattr(self, "_committed", False):
+                limit = int(np.searchsorted(times, p.commit_horizon, side="right"))
             score = np.maximum(gx - mx, gy - my)[:limit]
+            if score.size == 0:
+                continue
             bad = np.nonzero(score < 0)[0]
             if bad.size:
                 first_conflict = min(first_conflict, float(times[bad[0]]))
@@ -374,9 +447,16 @@ class RuleDemonstrator:
             others_cache[key] = self._others(env, times)
         others = others_cache[key]
         best = (-math.inf, -math.inf)
-        # The candidate is safe if some continuation (hold, or slow down) keeps it safe.
-        for cont in (IDLE, SLOWER):
-            plan = [action] + [cont] * (n_actions - 1)
+        # The candidate is safe if some continuation keeps it safe: hold, slow down, or (where
+        # lane changes exist) move over one lane and hold, e.g. to complete an overtake.
+        plans = [[action] + [cont] * (n_actions - 1) for cont in (IDLE, SLOWER)]
+        if self.scenario.lane_changes and n_actions > 1:
+            # Swerving into the oncoming lane (two-way) is no escape.
+            sides = (LANE_RIGHT,) if self.scenario.name == "two-way" else (LANE_RIGHT, LANE_LEFT)
+            for side in sides:
+                if side != action:
+                    plans.append([action, side] + [IDLE] * (n_actions - 2))
+        for plan in plans:
             traj = self._rollout_ego(env, plan, dt, fpa)
             res = self._clearance(env, traj, others, times, plan)
             if res > best:
