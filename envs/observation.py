@@ -254,6 +254,14 @@ def _vehicle_states(objects: list[Any]) -> tuple[np.ndarray, np.ndarray]:
     return states, sizes
 
 
+def _connecting_lane(network: Any, index: tuple, _from: str, _to: str) -> int:
+    """The lane of road (_from, _to) whose start is nearest the end of lane `index` (as highway-env's next_lane)."""
+    lane = network.get_lane(index)
+    end = lane.position(lane.length, 0.0)
+    starts = [next_lane.position(0.0, 0.0) for next_lane in network.graph[_from][_to]]
+    return int(np.argmin([float(np.sum((np.asarray(p) - end) ** 2)) for p in starts]))
+
+
 class ObservationBuilder:
     """Builds the structured observation of one highway-env env; call `reset(env)` then `build(env)`."""
 
@@ -481,8 +489,7 @@ class ObservationBuilder:
                 continue
             lane_id = index[2]
             if lane_id is None:
-                n = len(network.graph[index[0]][index[1]])
-                lane_id = min(route[-1][2], n - 1)
+                lane_id = _connecting_lane(network, route[-1], index[0], index[1])
             route.append((index[0], index[1], lane_id))
         return route
 
@@ -503,13 +510,12 @@ class ObservationBuilder:
         """The lane after `index`: the route's next segment, else a deterministic successor."""
         for a, b in zip(self._route[:-1], self._route[1:]):
             if a[:2] == index[:2]:
-                n = len(network.graph[b[0]][b[1]])
-                return (b[0], b[1], min(index[2], n - 1))
+                return (b[0], b[1], _connecting_lane(network, index, b[0], b[1]))
         successors = network.graph.get(index[1], {})
         if not successors:
             return None
         _to = sorted(successors)[0]
-        return (index[1], _to, min(index[2], len(successors[_to]) - 1))
+        return (index[1], _to, _connecting_lane(network, index, index[1], _to))
 
     def _ref_points(self, env: Any, frame: EgoFrame) -> np.ndarray:
         c = self.config

@@ -1,0 +1,135 @@
+"""Observation geometry (ego-frame conventions, curved lanes, routes), the emergency brake, multi-process use."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+import torch
+
+from envs import make_env
+from envs.make import IDLE, SLOWER, env_factory
+from envs.observation import COMMAND_FOLLOW
+
+
+def unwrapped(env):
+    wrapper = env.base_env._env
+    return wrapper, wrapper.env.unwrapped
+
+
+def _place(road_env, lane_index, ahead):
+    from highway_env.vehicle.kinematics import Vehicle
+
+    ego = road_env.vehicle
+    lane = road_env.road.network.get_lane(lane_index)
+    s = lane.local_coordinates(ego.position)[0] + ahead
+    v = Vehicle(road_env.road, lane.position(s, 0.0), heading=lane.heading_at(s), speed=ego.speed + 5.0)
+    road_env.road.vehicles.append(v)
+    return v
+
+
+def test_ego_frame_conventions_on_a_straight_road():
+    env = make_env("highway", seed=0, overrides={"lanes_count": 3, "vehicles_count": 1})
+    env.reset()
+    wrapper, road = unwrapped(env)
+    ego = road.vehicle
+    road.road.vehicles = [ego]
+    _from, _to, lane_id = ego.lane_index
+    _place(road, ego.lane_index, 20.0)  # straight ahead
+    side = [(lane_id - 1, 4.0), (lane_id + 1, -4.0)]  # left lane: +y, right lane: -y (4 m lanes)
+    side = [(i, y) for i, y in side if 0 <= i < 3]
+    for i, _ in side:
+        _place(road, (_from, _to, i), 10.0)
+    obs = wrapper.builder.reset(road)
+    agents = obs["agents"][:, -1]  # [K, F] at t
+    # slot 0 is the nearest: a side vehicle 10 m ahead (~10.8 m) before the one 20 m ahead
+    by_x = {round(float(a[1])): a for a in agents if a[0] > 0}
+    ahead = by_x[20]
+    np.testing.assert_allclose(ahead[[0, 1, 2, 5, 6]], [1, 20, 0, 1, 0], atol=1e-4)
+    np.testing.assert_allclose(ahead[3:5], [ego.speed + 5.0, 0.0], atol=1e-4)  # own velocity, ego axes
+    for _, y in side:
+        assert abs(by_x[10][2] - y) < 1e-4 or any(abs(a[2] - y) < 1e-4 for a in agents if a[0] > 0)
+    bev = obs["bev"][-1]
+    assert bev[0, (20 + 16) // 2, 15:17].all()  # 20 m ahead, centred on y = 0
+    for _, y in side:
+        col = int(np.floor(16 - y))
+        assert bev[0, (10 + 16) // 2, col - 1 : col + 1].any()
+    assert bev[0, 8, 15:17].sum() == 0  # the ego itself is not drawn
+    assert bev[3, 8, 15:17].all()  # but it stands on drivable area
+    assert bev[1, (20 + 16) // 2, 15] == pytest.approx(5.0 / 20.0)  # relative longitudinal speed / 20
+    assert bev[3, :, 0].sum() == 0 or 3 * 4 < 16  # 3 lanes x 4 m = 12 m wide < the 32 m window
+    # the nearest map lane is the ego's own: straight ahead from -10 m to +45 m
+    own = obs["map"][0]
+    assert own[:, 0].all()
+    np.testing.assert_allclose(own[:, 1], np.arange(-10, 50, 5), atol=1.01)
+    np.testing.assert_allclose(own[:, 2], 0.0, atol=1e-4)
+    np.testing.assert_allclose(own[:, 3:5], np.tile([1.0, 0.0], (12, 1)), atol=1e-5)
+    assert obs["nav"]["command"][COMMAND_FOLLOW] == 1
+    np.testing.assert_allclose(obs["nav"]["ref_points"], [[1, d, 0] for d in (10, 20, 30, 40, 50)], atol=1e-3)
+    np.testing.assert_allclose(obs["ego"][-1], [ego.speed, 1, 0, 0, 0, 0], atol=1e-4)
+
+
+@pytest.mark.parametrize("name", ["roundabout", "intersection"])
+def test_curved_lanes_and_routes(name):
+    env = make_env(name, seed=0)
+    rollout = env.rollout(4, policy=lambda td: td.set("action", torch.tensor(IDLE)))
+    lane_points = rollout["next", "map"]  # [n, M, P, 5]
+    valid = lane_points[..., 0] > 0
+    # consecutive valid points are 5 m apart in highway-env's lane coordinate: chords of ~5 m on straight and
+    # circular lanes (slightly longer on sine lanes, whose coordinate runs along their straight base line)
+    both = valid[..., 1:] & valid[..., :-1]
+    chord = (lane_points[..., 1:, 1:3] - lane_points[..., :-1, 1:3]).norm(dim=-1)[both]
+    assert both.any() and (chord <= 5.5).all() and (chord >= 4.0).all()
+    assert (lane_points[..., 4].abs()[valid] > 0.3).any(), "some lanes must curve away from the ego heading"
+    ref = rollout["next", "nav", "ref_points"]
+    assert (ref[..., 0] == 1).all()
+    step = (ref[:, 1:, 1:] - ref[:, :-1, 1:]).norm(dim=-1)
+    # 10 m apart along the route; highway-env's roundabout entry/exit sine lanes end up to ~6 m off the ring
+    assert (step <= 10.0 + 6.0).all() and (step >= 6.0).all()
+    assert (step <= 10.0 + 1e-3).float().mean() > 0.6
+    assert rollout["nav", "command"][:, COMMAND_FOLLOW].sum() == 0  # both scenarios have a planned route
+    assert (rollout["next", "route_progress"][1:] >= rollout["next", "route_progress"][:-1]).all()
+
+
+def test_emergency_brake_fires_at_a_seeded_time_and_stops_the_lead():
+    triggers = []
+    for seed in (11, 11, 12):
+        env = make_env("emergency-brake", seed=seed)
+        wrapper, road = unwrapped(env)
+        triggers.append(wrapper.event.trigger_time)
+    assert triggers[0] == triggers[1] != triggers[2]
+    duration = road.config["duration"]
+    assert all(0.1 * duration <= t <= 0.6 * duration for t in triggers)
+
+    env = make_env("emergency-brake", seed=11)
+    wrapper, road = unwrapped(env)
+    td = env.reset()
+    speeds = []
+    for _ in range(int(duration)):
+        td["action"] = torch.tensor(SLOWER)
+        td = env.step(td)
+        if wrapper.event.fired:
+            speeds.append(wrapper.event.braking_vehicle.speed)
+        if td["next", "done"].item():
+            break
+        td = env.step_mdp(td)
+    assert wrapper.event.fired and road.time >= wrapper.event.trigger_time
+    assert len(speeds) >= 3 and speeds[0] > speeds[-1]
+    assert speeds[-1] <= 0.5 and min(speeds) >= 0.0  # stops, never reverses
+
+
+def test_multisync_collector_with_two_workers():
+    from torchrl.collectors import MultiSyncCollector
+
+    factories = [functools.partial(env_factory, "merge", seed=s) for s in (0, 1)]
+    collector = MultiSyncCollector(factories, policy=None, frames_per_batch=8, total_frames=16)
+    try:
+        batches = list(collector)
+    finally:
+        collector.shutdown()
+    assert sum(b.numel() for b in batches) == 16
+    batch = batches[0]
+    for key in ("bev", "action_mask", ("next", "collision_penalty"), ("next", "route_progress")):
+        assert key in batch.keys(True)
+    assert torch.isfinite(batch["bev"]).all()
