@@ -53,6 +53,9 @@ def test_route_completion_duration_and_route_goals():
     assert route_completion(make_episode(steps=12, max_steps=10)) == 1.0
     assert route_completion(make_episode(goal_kind="arrival", steps=3, route_progress=0.25)) == 0.25
     assert route_completion(make_episode(goal_kind="exit", route_progress=0.5, arrived=True)) == 1.0
+    # merge-v0 ends the episode itself once the merge section is passed: that is the full task.
+    assert route_completion(make_episode(steps=12, max_steps=20, reached_end=True)) == 1.0
+    assert route_completion(make_episode(steps=12, max_steps=20, reached_end=True, crashed=True)) == 0.6
     with pytest.raises(ValueError, match="max_steps"):
         route_completion(make_episode(max_steps=0))
 
@@ -60,6 +63,7 @@ def test_route_completion_duration_and_route_goals():
 def test_success_requires_goal_no_crash_and_on_road():
     assert is_success(make_episode())
     assert not is_success(make_episode(steps=9))  # did not last the whole duration
+    assert is_success(make_episode(steps=9, reached_end=True))  # the env ended the task early (merge)
     assert not is_success(make_episode(crashed=True, vehicle_collisions=1))
     assert not is_success(make_episode(on_road_at_end=False))
     assert is_success(make_episode(goal_kind="arrival", steps=5, arrived=True))

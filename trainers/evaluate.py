@@ -90,25 +90,15 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
-def env_default_config(scenario: str) -> dict[str, Any]:
-    """The highway-env default config of the scenario's env class (without building an env)."""
-    import gymnasium as gym
-    import highway_env  # noqa: F401  (registers the env ids)
-    from gymnasium.envs.registration import load_env_creator
-
-    env_cls = load_env_creator(gym.spec(get_scenario(scenario).env_id).entry_point)
-    return env_cls.default_config()
-
-
 def check_overrides(scenarios: Sequence[str], overrides: dict[str, Any]) -> None:
+    """The overrides must be valid for every selected scenario (make_env's own check, run up front)."""
+    from envs.make import scenario_config
+
     for name in scenarios:
-        known = env_default_config(name)
-        unknown = [k for k in overrides if k not in known]
-        if unknown:
-            raise EvalInputError(
-                f"--override: unknown highway-env config key(s) {', '.join(map(repr, unknown))} for scenario "
-                f"{name!r} ({get_scenario(name).env_id}); known keys: {', '.join(sorted(known))}"
-            )
+        try:
+            scenario_config(get_scenario(name), overrides)
+        except ValueError as err:
+            raise EvalInputError(f"--override: {_one_line(str(err))}") from None
 
 
 def parse_scenarios(text: str | None) -> list[str]:
@@ -275,7 +265,10 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
         on_road = True
         progress = 0.0
         steps = 0
-        for steps in range(1, max_steps + 2):  # +1: guard against an env that never truncates
+        terminated = False
+        # The registry's duration is the episode limit for every scenario: merge-v0 and two-way-v0
+        # never truncate by themselves (two-way would run until a crash).
+        for steps in range(1, max_steps + 1):
             t0 = time.perf_counter()
             if demo is not None:
                 index = int(demo.act(uw))
@@ -313,6 +306,7 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
             arrived = arrived or bool(_fact(nxt, "arrived").reshape(-1)[0])
             progress = max(progress, float(_fact(nxt, "route_progress").reshape(-1)[0]))
             done = bool(nxt["done"].reshape(-1)[0])
+            terminated = bool(nxt["terminated"].reshape(-1)[0])
             td = step_mdp(td)
             if done:
                 break
@@ -335,6 +329,7 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
         on_road_at_end=on_road,
         arrived=arrived,
         route_progress=progress,
+        reached_end=not crashed and on_road and (steps >= max_steps or terminated),
         speeds=speeds,
         rewards=rewards,
         ttc=ttcs,
@@ -346,11 +341,11 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
     return record
 
 
-def _init_worker() -> None:
+def _init_worker(threads: int = 1) -> None:
     import torch
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)
 
 
 def _run_task(task: EpisodeTask) -> dict[str, Any]:
@@ -402,7 +397,8 @@ def expert_names_for(policy: PolicySpec, n_experts: int) -> list[str]:
     return [f"expert_{i}" for i in range(n_experts)]
 
 
-def run_all(tasks: Sequence[EpisodeTask], workers: int, progress: bool = True) -> list[EpisodeRecord]:
+def run_all(tasks: Sequence[EpisodeTask], workers: int, progress: bool = True, threads: int = 1) -> list[EpisodeRecord]:
+    """Run the episodes inline (workers=1) or in a pool of spawned processes; results in task order."""
     from tqdm import tqdm
 
     bar = tqdm(total=len(tasks), desc="episodes", unit="ep", disable=None if progress else True, file=sys.stderr)
@@ -414,7 +410,8 @@ def run_all(tasks: Sequence[EpisodeTask], workers: int, progress: bool = True) -
                 bar.update(1)
         else:
             ctx = get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                     initargs=(threads,)) as pool:
                 futures = {pool.submit(_run_task, task): i for i, task in enumerate(tasks)}
                 for future in as_completed(futures):
                     results[futures[future]] = EpisodeRecord.from_dict(future.result())
@@ -433,6 +430,7 @@ def evaluate_policies(
     deterministic: bool = True,
     workers: int = 1,
     progress: bool = True,
+    threads: int = 1,
 ) -> dict[str, Any]:
     """Run every policy on every scenario with seeds seed..seed+episodes-1; the results dict (JSON-ready)."""
     frozen = tuple(sorted(overrides.items()))
@@ -442,7 +440,7 @@ def evaluate_policies(
         for scenario in scenarios
         for i in range(episodes)
     ]
-    records = run_all(tasks, workers, progress)
+    records = run_all(tasks, workers, progress, threads)
     skill_of = {name: get_scenario(name).skill for name in scenarios}
     out: dict[str, Any] = {
         "config": {
@@ -842,6 +840,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="render one episode (first checkpoint, else the demonstrator; first scenario; seed S) "
                          "with the selected experts, their weights and the planned waypoints")
     ap.add_argument("--plots", default=None, metavar="DIR", help="expert-usage heatmap and per-scenario bar charts")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads per process (default 1: batch-1 decisions, comparable latencies)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
 
@@ -888,6 +888,11 @@ def _main(args) -> int:
         raise EvalInputError(f"--episodes must be >= 1, got {args.episodes}")
     if args.workers < 1:
         raise EvalInputError(f"--workers must be >= 1, got {args.workers}")
+    if args.threads < 1:
+        raise EvalInputError(f"--threads must be >= 1, got {args.threads}")
+    import torch
+
+    torch.set_num_threads(args.threads)
     closed_loop = args.dataset is None or args.scenarios is not None
     scenarios = parse_scenarios(args.scenarios)
     overrides = dict(parse_override(text) for text in args.override)
@@ -914,7 +919,8 @@ def _main(args) -> int:
             text_parts.append(open_loop_markdown(report["open_loop"]))
         if closed_loop:
             results = evaluate_policies(policies, scenarios, args.episodes, args.seed, overrides,
-                                        args.deterministic, args.workers, progress=not args.no_progress)
+                                        args.deterministic, args.workers, progress=not args.no_progress,
+                                        threads=args.threads)
             report.update(results)
             text_parts.append(markdown_report(results))
             if args.plots:

@@ -6,7 +6,8 @@ Every definition follows DESIGN.md, "Metrics (one definition everywhere)":
 - success rate: share of episodes with no crash, still on the road at the end, that reach the
   scenario's goal (arrival where the scenario has one, else the full episode duration).
 - route completion (RC): furthest progress along the route where the scenario has a route end
-  (goal kinds "arrival" and "exit"), else steps survived over the episode limit; averaged.
+  (goal kinds "arrival" and "exit"), else steps survived over the episode limit (1 when the env
+  itself ended the episode without a crash, e.g. merge-v0 past the merge section); averaged.
 - driving score (DS): per episode RC x 0.60^vehicle_collisions x 0.65^offroad_events, averaged
   (CARLA leaderboard penalties).
 - mean speed [m/s], mean return, share of steps with time-to-collision < 1.5 s, mean |jerk| [m/s^3].
@@ -62,6 +63,9 @@ class EpisodeRecord:
     on_road_at_end:  the ego is on the road at the last step.
     arrived:         the scenario's goal (destination / exit) was reached.
     route_progress:  furthest progress along the route, in [0, 1] (used where the goal is a route end).
+    reached_end:     the episode ended without a crash at its natural end: the time limit, or the
+                     env's own end of the task (merge-v0 terminates once the merge section is passed,
+                     before the time limit) — for duration goals this counts as the full duration.
     speeds:          ego speed after each decision [m/s].
     rewards:         reward of each decision (env reward + collision penalty).
     ttc:             time to collision with the vehicle ahead in the ego lane after each decision
@@ -83,6 +87,7 @@ class EpisodeRecord:
     on_road_at_end: bool
     arrived: bool
     route_progress: float
+    reached_end: bool = False
     speeds: list[float] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
     ttc: list[float] = field(default_factory=list)
@@ -112,6 +117,8 @@ def route_completion(ep: EpisodeRecord) -> float:
         return 1.0 if ep.arrived else min(max(ep.route_progress, 0.0), 1.0)
     if ep.max_steps <= 0:
         raise ValueError(f"episode of {ep.scenario!r} has max_steps={ep.max_steps}; expected > 0")
+    if ep.reached_end and not ep.crashed:
+        return 1.0
     return min(ep.steps / ep.max_steps, 1.0)
 
 
@@ -121,7 +128,7 @@ def is_success(ep: EpisodeRecord) -> bool:
         return False
     if ep.goal_kind in ("arrival", "exit"):
         return bool(ep.arrived)
-    return ep.steps >= ep.max_steps
+    return ep.steps >= ep.max_steps or ep.reached_end
 
 
 def driving_score(ep: EpisodeRecord) -> float:

@@ -1,0 +1,234 @@
+"""`expertad-eval-env` end to end on short episodes (duration 3 s): JSON keys, shared seeds, bad
+inputs (exit code + one-line message, no traceback), GIF and PNG output, open-loop on a dataset."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from trainers.evaluate import main
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
+
+SHORT = ["--override", "duration=3", "--no-progress"]
+SMALL_MODEL = {"d_model": 16, "heads": 2, "planner_hidden": 32, "bev_hidden": 4, "pa_iters": 10, "tau": 8}
+SUMMARY_KEYS = {
+    "collision_rate", "success_rate", "route_completion", "driving_score", "mean_speed", "mean_return",
+    "episodes", "latency_ms", "expert_usage", "ttc_violation_rate", "mean_abs_jerk",
+    "collision_rate_ci", "success_rate_ci", "route_completion_ci", "driving_score_ci", "mean_speed_ci",
+    "mean_return_ci",
+}
+
+
+def _save_small_policy(path: Path, obs_shapes: dict | None = None, **cfg) -> Path:
+    from policies import make_actor_critic_from_config, save_policy
+    from policies.actor_critic import DEFAULT_OBS_SHAPES
+
+    torch.manual_seed(0)
+    actor, _ = make_actor_critic_from_config({**SMALL_MODEL, **cfg}, {**DEFAULT_OBS_SHAPES, **(obs_shapes or {})})
+    save_policy(path, actor, kind="bc", counters={"epoch": 1}, config={"test": True})
+    return path
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    return _save_small_policy(tmp_path_factory.mktemp("ckpt") / "best.pt")
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory, checkpoint):
+    """Demonstrator vs a checkpoint on two scenarios x 2 episodes, with every output written."""
+    out = tmp_path_factory.mktemp("eval")
+    argv = ["--policy", "demonstrator", "--checkpoint", str(checkpoint), "--scenarios", "highway,roundabout",
+            "--episodes", "2", "--seed", "7", *SHORT, "--json", str(out / "r.json"), "--markdown",
+            str(out / "r.md"), "--plots", str(out / "plots"), "--video", str(out / "ep.gif")]
+    code = main(argv)
+    assert code == 0
+    return out, json.loads((out / "r.json").read_text())
+
+
+def _one_line_error(capsys, code: int, *needles: str) -> str:
+    captured = capsys.readouterr()
+    assert code == 2, captured.err
+    assert "Traceback" not in captured.err
+    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("expertad-eval-env:") for ln in lines), captured.err
+    for needle in needles:
+        assert needle in captured.err, captured.err
+    return captured.err
+
+
+def test_demonstrator_two_episodes_writes_every_json_key(tmp_path, capsys):
+    out = tmp_path / "demo.json"
+    assert main(["--policy", "demonstrator", "--scenarios", "highway", "--episodes", "2", *SHORT,
+                 "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "Table 1" in printed and "demonstrator(rule)" in printed
+    results = json.loads(out.read_text())
+    policy = results["policies"]["demonstrator(rule)"]
+    for level in (policy["scenarios"]["highway"], policy["groups"]["overtake"], policy["overall"]):
+        assert SUMMARY_KEYS <= set(level), SUMMARY_KEYS - set(level)
+        assert level["episodes"] == 2
+        assert set(level["latency_ms"]) >= {"median", "p90"} and level["latency_ms"]["median"] > 0
+        assert level["expert_usage"] == {}  # the demonstrator has no router
+        assert 0.0 <= level["driving_score"] <= 1.0 and level["mean_speed"] > 0
+    assert results["config"]["seeds"] == [1000, 1001]
+    assert [r["steps"] for r in policy["episode_records"]] == [3, 3]  # duration=3 at 1 Hz, no crash
+
+
+def test_policies_share_seeds_and_episodes_are_reproducible(compared, checkpoint):
+    _, results = compared
+    seeds = {label: [(r["scenario"], r["seed"]) for r in res["episode_records"]]
+             for label, res in results["policies"].items()}
+    expected = [(s, 7 + i) for s in ("highway", "roundabout") for i in range(2)]
+    assert all(v == expected for v in seeds.values()), seeds
+    assert results["comparisons"][0]["overall"]["pairs"] == 4
+    assert set(results["comparisons"][0]["scenarios"]) == {"highway", "roundabout"}
+    ckpt = results["policies"]["best.pt"]
+    usage = ckpt["overall"]["expert_usage"]
+    assert len(usage) == 8 and sum(usage.values()) == pytest.approx(4.0)  # top-4 of 8 experts
+    # Same seed, same deterministic policy -> the very same episode again.
+    from trainers.evaluate import EpisodeTask, PolicySpec, run_episode
+
+    again = run_episode(EpisodeTask(PolicySpec("best.pt", "checkpoint", str(checkpoint)), "roundabout", 8,
+                                    (("duration", 3),))).to_dict()
+    first = next(r for r in ckpt["episode_records"] if r["scenario"] == "roundabout" and r["seed"] == 8)
+    for key in ("steps", "speeds", "rewards", "crashed", "route_progress", "expert_counts"):
+        assert again[key] == pytest.approx(first[key]), key
+
+
+def test_markdown_table_shape(compared):
+    out, _ = compared
+    text = (out / "r.md").read_text()
+    assert "| policy | episodes | DS ↑ | SR ↑ | CR ↓ | RC ↑ |" in text
+    assert "| policy | overtake | give_way | overall |" in text  # Table 2, skill-group order
+    assert "Paired comparison" in text and "| demonstrator(rule) | best.pt | 4 |" in text
+    assert "Expert usage" in text
+
+
+def test_gif_and_pngs_are_written_and_readable(compared):
+    import imageio.v3 as iio
+    from PIL import Image
+
+    out, _ = compared
+    frames = iio.imread(out / "ep.gif", index=None)
+    assert frames.ndim == 4 and frames.shape[0] == 4  # 3 decisions + the final state
+    assert frames.std() > 10  # the road was drawn, not a blank frame
+    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert pngs == ["expert_usage_heatmap.png", "scenario_highway.png", "scenario_roundabout.png"]
+    for name in pngs:
+        with Image.open(out / "plots" / name) as image:
+            image.verify()
+        with Image.open(out / "plots" / name) as image:
+            assert image.size[0] > 100 and image.size[1] > 100
+
+
+def test_worker_processes_give_the_same_episode(tmp_path):
+    """--workers runs episodes in spawned processes (picklable tasks); same seed, same episode.
+    One episode, so the pool spawns a single process (keeps the test cheap)."""
+    from trainers.evaluate import EpisodeTask, PolicySpec, run_episode
+
+    out = tmp_path / "w2.json"
+    assert main(["--policy", "demonstrator", "--scenarios", "highway", "--episodes", "1", "--seed", "3",
+                 "--override", "duration=2", "--no-progress", "--workers", "2", "--json", str(out)]) == 0
+    pooled = json.loads(out.read_text())["policies"]["demonstrator(rule)"]["episode_records"]
+    inline = run_episode(EpisodeTask(PolicySpec("d", "demonstrator"), "highway", 3, (("duration", 2),)))
+    assert len(pooled) == 1 and pooled[0]["seed"] == 3
+    assert pooled[0]["speeds"] == pytest.approx(inline.speeds) and pooled[0]["rewards"] == pytest.approx(inline.rewards)
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+def test_missing_truncated_and_foreign_files_all_reported_before_running(tmp_path, capsys, checkpoint):
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(checkpoint.read_bytes()[:5000])
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    text = tmp_path / "notes.pt"
+    text.write_text("not a checkpoint\n")
+    out = tmp_path / "never.json"
+    code = main(["--checkpoint", str(tmp_path / "missing.pt"), str(checkpoint), str(truncated), str(foreign),
+                 str(text), "--scenarios", "highway", "--episodes", "1", *SHORT, "--json", str(out)])
+    err = _one_line_error(capsys, code, "missing.pt: checkpoint file not found", "truncated.pt", "foreign.pt",
+                          "notes.pt", "4 of 5 checkpoints are unusable; nothing was run")
+    assert str(checkpoint) not in err  # the valid one is fine, and nothing silently ran
+    assert not out.exists()
+
+
+def test_incompatible_observation_spec(tmp_path, capsys):
+    other = _save_small_policy(tmp_path / "six_agents.pt", {"agents": (6, 4, 7)}, num_agents=6)
+    code = main(["--checkpoint", str(other), "--scenarios", "highway", *SHORT])
+    _one_line_error(capsys, code, "six_agents.pt", "agents")
+
+
+def test_incompatible_model_weights(tmp_path, capsys, checkpoint):
+    from trainers.checkpoint import load_checkpoint, save_checkpoint
+
+    tensors, meta = load_checkpoint(checkpoint)
+    meta["model_cfg"]["d_model"] = 32  # the stored weights are d_model=16
+    bad = save_checkpoint(tmp_path / "wrong_size.pt", tensors, meta)
+    code = main(["--checkpoint", str(bad), "--scenarios", "highway", *SHORT])
+    _one_line_error(capsys, code, "wrong_size.pt", "weights do not match")
+
+
+def test_unknown_scenario(capsys):
+    code = main(["--policy", "demonstrator", "--scenarios", "highway,moon-base", *SHORT])
+    _one_line_error(capsys, code, "unknown scenario(s) 'moon-base'")
+
+
+def test_unknown_override_key(capsys):
+    code = main(["--policy", "demonstrator", "--scenarios", "highway", "--override", "lanes_cuont=3",
+                 "--no-progress"])
+    _one_line_error(capsys, code, "'lanes_cuont'", "highway")
+
+
+def test_malformed_override_and_arguments(capsys):
+    _one_line_error(capsys, main(["--policy", "demonstrator", "--override", "duration"]), "KEY=VALUE")
+    with pytest.raises(SystemExit) as exc:
+        main(["--policy", "demonstrator", "--episodes", "many"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "--episodes" in err
+
+
+# ----------------------------------------------------------------------------- open loop
+
+
+def test_open_loop_on_a_logged_dataset(tmp_path, capsys, checkpoint):
+    from envs import make_env
+    from envs.dataset import write_dataset
+    from envs.demonstrator_policy import DemonstratorPolicy
+
+    episodes = []
+    for seed in (0, 1):
+        env = make_env("highway", seed=seed, overrides={"duration": 4}, expert_labels=True)
+        try:
+            episodes.append(env.rollout(10, DemonstratorPolicy(), break_when_any_done=True))
+        finally:
+            env.close()
+    write_dataset(tmp_path / "data", episodes, {"scenarios": ["highway"]})
+    out = tmp_path / "ol.json"
+    assert main(["--checkpoint", str(checkpoint), "--dataset", str(tmp_path / "data"), "--json", str(out),
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "| policy | L2 1s | L2 2s | L2 3s |" in printed
+    report = json.loads(out.read_text())
+    assert "policies" not in report or "open_loop" in report  # closed loop skipped without --scenarios
+    metrics = report["open_loop"]["policies"]["best.pt"]
+    for key in ("l2_1s", "l2_2s", "l2_3s", "l2_mean", "collision_1s", "collision_2s", "collision_3s",
+                "action_accuracy"):
+        assert key in metrics, key
+    assert metrics["l2_1s"] > 0 and 0.0 <= metrics["action_accuracy"] <= 1.0
+    assert metrics["collision_1s"] <= metrics["collision_2s"] <= metrics["collision_3s"]  # cumulative
+    assert report["open_loop"]["transitions"] == sum(int(ep.batch_size[0]) for ep in episodes)
+
+
+def test_bad_dataset_folder(tmp_path, capsys, checkpoint):
+    code = main(["--checkpoint", str(checkpoint), "--dataset", str(tmp_path / "nothing"), "--no-progress"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "does not exist" in err and len(err.strip().splitlines()) == 1
