@@ -43,7 +43,8 @@ class ModelConfig:
     # ---- sizes ----
     d_model: int = 64
     heads: int = 4
-    ffn_mult: int = 2
+    ffn_mult: int = 2  # FFN width of the shared trunk (query transformers, DenseADS block)
+    expert_ffn_mult: int = 4  # FFN width inside each expert (token MLP and query FFN)
     bev_hidden: int = 16  # first CNN stage width (second is 2x)
     num_ego_embed: int = 2  # learnable embedding tokens of the ego query
     planner_hidden: int = 128
@@ -90,7 +91,7 @@ class ModelConfig:
         positive = ["history", "bev_channels", "bev_height", "bev_width", "num_agents", "agent_features",
                     "num_lanes", "lane_points", "lane_features", "ego_features", "num_commands",
                     "num_ref_points", "ref_point_features", "num_actions", "num_waypoints", "d_model",
-                    "heads", "ffn_mult", "bev_hidden", "num_ego_embed", "planner_hidden", "tau", "pa_iters",
+                    "heads", "ffn_mult", "expert_ffn_mult", "bev_hidden", "num_ego_embed", "planner_hidden", "tau", "pa_iters",
                     "num_experts", "top_k", "block_size", "topk_keys"]
         for name in positive:
             if getattr(self, name) <= 0:

@@ -42,7 +42,8 @@ def soft_top_k(scores: torch.Tensor, k: float, epsilon: float = 0.05, iters: int
 
     **Solver.** The plain fixed-point iteration of the released code needs thousands of steps when
     ε is small relative to the spread of the scores. Here b is found with a *safeguarded Newton*
-    method on h: the root is bracketed by
+    method on h, started from b₀ = -mean(s) + ε·logit(k/d) (exact for equal scores): the root is
+    bracketed by
     ``[-max(s) + ε·logit(k/d), -min(s) + ε·logit(k/d)]`` (at those ends every λ_i is ≤ resp. ≥ k/d),
     each step takes the Newton update b - h/h' when it lands strictly inside the current bracket
     and the bisection midpoint otherwise, and the bracket shrinks with the sign of h. Bisection
@@ -81,19 +82,20 @@ def soft_top_k(scores: torch.Tensor, k: float, epsilon: float = 0.05, iters: int
         shift = epsilon * math.log(k / (d - k))
         lo = -s.amax(-1, keepdim=True) + shift  # [..., 1]  h(lo) <= 0
         hi = -s.amin(-1, keepdim=True) + shift  # [..., 1]  h(hi) >= 0
-        b = 0.5 * (lo + hi)
+        # start where the answer is exact for equal scores; Newton from there, bisection as guard
+        b = (-s.mean(-1, keepdim=True) + shift).clamp(lo, hi)
+        inv_eps, tol_k = 1.0 / epsilon, tol * k
         for _ in range(iters):
-            lam = torch.sigmoid((s + b) / epsilon)
+            lam = ((s + b) * inv_eps).sigmoid_()
             h = lam.sum(-1, keepdim=True) - k
-            if bool((h.abs() <= tol * k).all()):
+            if bool((h.abs() <= tol_k).all()):
                 break
-            # shrink the bracket with the sign of h (h is increasing in b)
-            lo = torch.where(h < 0, b, lo)
-            hi = torch.where(h > 0, b, hi)
-            dh = (lam * (1.0 - lam)).sum(-1, keepdim=True) / epsilon
-            newton = b - h / dh.clamp_min(torch.finfo(s.dtype).tiny)
-            inside = (newton > lo) & (newton < hi) & (dh > 0)
-            b = torch.where(inside, newton, 0.5 * (lo + hi))
+            below = h < 0  # h is increasing in b: the root lies above b
+            lo = torch.where(below, b, lo)
+            hi = torch.where(below, hi, b)
+            # Newton step b - h/h', h' = Σλ(1-λ)/ε; a NaN/inf step (h' = 0) fails the test below
+            newton = b - h * epsilon / (lam - lam * lam).sum(-1, keepdim=True)
+            b = torch.where((newton > lo) & (newton < hi), newton, (lo + hi) * 0.5)
         lam = torch.sigmoid((s + b) / epsilon)
         g = lam * (1.0 - lam) / epsilon  # [..., d]
         g_sum = g.sum(-1, keepdim=True).clamp_min(torch.finfo(s.dtype).tiny)
@@ -147,69 +149,103 @@ def query_key_centres(lq: int, lk: int, device=None) -> torch.Tensor:
     return c if device is None else c.to(device)
 
 
+class _GroupPlan(NamedTuple):
+    """Grouped (blocked / banded) computation: queries in G groups of r, each group attending to
+    its own S gathered keys. Index tensors are None where the layout is a plain reshape."""
+
+    groups: int  # G
+    rows: int  # r queries per group (padded)
+    span: int  # S keys per group (padded)
+    q_idx: torch.Tensor | None  # [G·r] query gathered into each slot
+    out_idx: torch.Tensor | None  # [Lq] slot holding query i
+    k_idx: torch.Tensor | None  # [G·S] key gathered into each slot
+    mask: torch.Tensor | None  # [G, r, S] bool, True = key j in C_i
+
+
+def _plan_from_sets(lq: int, lk: int, group_of_query: list[int], keys_of_group: list[list[int]],
+                    allowed) -> _GroupPlan:
+    groups = sorted(set(group_of_query))
+    members = {g: [i for i in range(lq) if group_of_query[i] == g] for g in groups}
+    r = max(len(m) for m in members.values())
+    span = max(len(keys_of_group[g]) for g in groups)
+    q_idx, out_idx = [], [0] * lq
+    k_idx, mask = [], torch.zeros(len(groups), r, span, dtype=torch.bool)
+    for gi, g in enumerate(groups):
+        rows = members[g] + [members[g][-1]] * (r - len(members[g]))  # pad with a repeat (discarded)
+        keys = keys_of_group[g] + [keys_of_group[g][-1]] * (span - len(keys_of_group[g]))
+        for slot, i in enumerate(members[g]):
+            out_idx[i] = gi * r + slot
+        q_idx += rows
+        k_idx += keys
+        for slot, i in enumerate(rows):
+            for col, j in enumerate(keys):
+                mask[gi, slot, col] = col < len(keys_of_group[g]) and allowed(i, j)
+    q_idx_t, out_idx_t, k_idx_t = (torch.tensor(x, dtype=torch.long) for x in (q_idx, out_idx, k_idx))
+    ident = torch.arange(lq)
+    plain_q = len(q_idx) == lq and bool((q_idx_t == ident).all())
+    plain_k = len(k_idx) == lk and bool((k_idx_t == torch.arange(lk)).all())
+    return _GroupPlan(len(groups), r, span, None if plain_q else q_idx_t, None if plain_q else out_idx_t,
+                      None if plain_k else k_idx_t, None if bool(mask.all()) else mask)
+
+
 @functools.lru_cache(maxsize=256)
-def _sliding_index_cpu(lq: int, lk: int, window: int) -> tuple[torch.Tensor, torch.Tensor]:
-    c = _centres_cpu(lq, lk)
-    offs = torch.arange(-window, window + 1)
-    pos = c[:, None] + offs[None, :]  # [Lq, 2w+1]
-    valid = (pos >= 0) & (pos < lk)
-    return c, valid
-
-
-def _block_attention(q, k, v, m: int, scale: float):
-    # q [B,H,Lq,dh], k/v [B,H,Lk,dh]; C_i = {j : floor(j/m) = floor(c(i)/m)}
-    bsz, heads, lq, dh = q.shape
-    lk = k.shape[2]
+def _block_plan(lq: int, lk: int, m: int) -> _GroupPlan:
+    # C_i = {j : floor(j/m) = floor(c(i)/m)}: one group per key block that holds some query centre
+    c = _centres_cpu(lq, lk).tolist()
+    blk = [ci // m for ci in c]
     nb = -(-lk // m)
-    pad = nb * m - lk
-    if pad:
-        k = F.pad(k, (0, 0, 0, pad))
-        v = F.pad(v, (0, 0, 0, pad))
-    kb = k.view(bsz, heads, nb, m, dh)  # [B,H,nb,m,dh]
-    vb = v.view(bsz, heads, nb, m, dh)
-    key_valid = (torch.arange(nb * m, device=q.device) < lk).view(nb, m)  # [nb, m]
-    if lq == lk:
-        # same blocking for queries and keys: nb independent [m x m] attentions
-        qb = F.pad(q, (0, 0, 0, pad)).view(bsz, heads, nb, m, dh)
-        scores = torch.matmul(qb, kb.transpose(-1, -2)) * scale  # [B,H,nb,m,m]
-        if pad:
-            scores = scores.masked_fill(~key_valid[:, None, :], float("-inf"))
-        out = torch.matmul(scores.softmax(-1), vb)  # [B,H,nb,m,dh]
-        return out.reshape(bsz, heads, nb * m, dh)[:, :, :lq]
-    # lengths differ: each query gathers the key block that holds its centre c(i)
-    blk = torch.div(query_key_centres(lq, lk, q.device), m, rounding_mode="floor")  # [Lq]
-    kq = kb[:, :, blk]  # [B,H,Lq,m,dh]
-    vq = vb[:, :, blk]
-    scores = torch.einsum("bhqd,bhqmd->bhqm", q, kq) * scale  # [B,H,Lq,m]
-    if pad:
-        scores = scores.masked_fill(~key_valid[blk], float("-inf"))
-    return torch.einsum("bhqm,bhqmd->bhqd", scores.softmax(-1), vq)
+    keys = [list(range(b * m, min((b + 1) * m, lk))) for b in range(nb)]
+    return _plan_from_sets(lq, lk, blk, keys, lambda i, j: j // m == blk[i])
 
 
-def _sliding_attention(q, k, v, w: int, scale: float):
-    # C_i = [c(i) - w, c(i) + w] ∩ [0, Lk): banded computation via unfold
+@functools.lru_cache(maxsize=256)
+def _sliding_plan(lq: int, lk: int, w: int) -> _GroupPlan:
+    # C_i = [c(i) - w, c(i) + w] ∩ [0, Lk): chunks of r consecutive queries share the union of
+    # their bands (Longformer-style chunked band), the exact band is restored by the mask
+    c = _centres_cpu(lq, lk).tolist()
+    r = max(1, min(lq, math.ceil((2 * w + 1) * lq / lk)))
+    chunk = [i // r for i in range(lq)]
+    keys = []
+    for g in range(-(-lq // r)):
+        first, last = c[g * r], c[min(lq, (g + 1) * r) - 1]
+        keys.append(list(range(max(0, first - w), min(lk, last + w + 1))))
+    return _plan_from_sets(lq, lk, chunk, keys, lambda i, j: abs(j - c[i]) <= w)
+
+
+def _softmax(x: torch.Tensor) -> torch.Tensor:
+    # torch's CPU softmax takes a slow scalar path when the last dim is < 16 (~10x slower here);
+    # the explicit form is exact and vectorises. Rows always hold >= 1 finite score.
+    if x.shape[-1] >= 16:
+        return x.softmax(-1)
+    e = (x - x.amax(-1, keepdim=True)).exp()
+    return e / e.sum(-1, keepdim=True)
+
+
+def _grouped_attention(q, k, v, plan: _GroupPlan, scale: float):
     bsz, heads, lq, dh = q.shape
-    lk = k.shape[2]
-    centres, valid = _sliding_index_cpu(lq, lk, w)
-    centres, valid = centres.to(q.device), valid.to(q.device)
-    kp = F.pad(k, (0, 0, w, w)).unfold(2, 2 * w + 1, 1)  # [B,H,Lk,dh,2w+1] (view)
-    vp = F.pad(v, (0, 0, w, w)).unfold(2, 2 * w + 1, 1)
-    if lq != lk:
-        kp = kp[:, :, centres]  # [B,H,Lq,dh,2w+1]
-        vp = vp[:, :, centres]
-    scores = torch.einsum("bhqd,bhqds->bhqs", q, kp) * scale  # [B,H,Lq,2w+1]
-    scores = scores.masked_fill(~valid, float("-inf"))
-    return torch.einsum("bhqs,bhqds->bhqd", scores.softmax(-1), vp)
+    dev = q.device
+    qg = q if plan.q_idx is None else q.index_select(2, plan.q_idx.to(dev))
+    kg = k if plan.k_idx is None else k.index_select(2, plan.k_idx.to(dev))
+    vg = v if plan.k_idx is None else v.index_select(2, plan.k_idx.to(dev))
+    g, r, s = plan.groups, plan.rows, plan.span
+    qg = qg.reshape(bsz, heads, g, r, dh) * scale
+    scores = torch.matmul(qg, kg.reshape(bsz, heads, g, s, dh).transpose(-1, -2))  # [B,H,G,r,S]
+    if plan.mask is not None:
+        scores = scores.masked_fill(~plan.mask.to(dev), float("-inf"))
+    out = torch.matmul(_softmax(scores), vg.reshape(bsz, heads, g, s, dh)).reshape(bsz, heads, g * r, dh)
+    return out if plan.out_idx is None else out.index_select(2, plan.out_idx.to(dev))
 
 
 def _topk_attention(q, k, v, topk: int, scale: float):
-    # C_i = {j : K_j in Top_k(Q_i K^T)}: needs all scores, saves only the softmax/value work
-    scores = torch.matmul(q, k.transpose(-1, -2)) * scale  # [B,H,Lq,Lk]
+    # C_i = {j : K_j in Top_k(Q_i K^T)} with the full d-dim query and key (= sum of the per-head
+    # dot products), so every head attends over the same k keys. Needs all scores.
+    scores = torch.matmul(q * scale, k.transpose(-1, -2))  # [B,H,Lq,Lk]
     if topk >= scores.shape[-1]:
-        return torch.matmul(scores.softmax(-1), v)
-    vals, idx = scores.topk(topk, dim=-1)  # [B,H,Lq,k]
-    attn = torch.zeros_like(scores).scatter(-1, idx, vals.softmax(-1))
-    return torch.matmul(attn, v)
+        return torch.matmul(_softmax(scores), v)
+    full = scores.sum(1)  # [B,Lq,Lk]  Q_i·K_j over all heads
+    kth = full.topk(topk, dim=-1, sorted=False).values.amin(-1, keepdim=True)  # [B,Lq,1]
+    scores = scores.masked_fill((full < kth).unsqueeze(1), float("-inf"))
+    return torch.matmul(_softmax(scores), v)
 
 
 def sparse_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, pattern: str, *,
@@ -222,7 +258,9 @@ def sparse_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, pattern:
         pattern: the set C_i:
             ``"block"``   C_i = {j : ⌊j/m⌋ = ⌊c(i)/m⌋}, m = ``block_size`` (Environmental experts);
             ``"sliding"`` C_i = [c(i) - w, c(i) + w] ∩ [0, Lk), w = ``window`` (Ego-state experts);
-            ``"topk"``    C_i = the ``topk`` keys with the largest Q_i K_jᵀ (Navigation experts);
+            ``"topk"``    C_i = the ``topk`` keys with the largest Q_i K_jᵀ (Navigation experts),
+                          Q_i·K_j taken over the full d = heads·d_head dimensions (the sum of the
+                          per-head scores), so all heads share C_i and softmax within it;
             ``"dense"``   C_i = all keys.
         Query→key mapping: c(i) = ⌊(i + ½)·Lk/Lq⌋ (:func:`query_key_centres`), i.e. c(i) = i when
         Lq = Lk, and otherwise the query sits at the centre of the i-th of Lq equal slices of keys.
@@ -239,15 +277,15 @@ def sparse_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, pattern:
                          f"k {tuple(k.shape)}, v {tuple(v.shape)}")
     scale = 1.0 / math.sqrt(q.shape[-1])
     if pattern == "dense":
-        return torch.matmul(torch.matmul(q, k.transpose(-1, -2)).mul_(scale).softmax(-1), v)
+        return torch.matmul(_softmax(torch.matmul(q * scale, k.transpose(-1, -2))), v)
     if pattern == "block":
         if not block_size or block_size < 1:
             raise ValueError(f"sparse_attention: pattern 'block' needs block_size >= 1, got {block_size}")
-        return _block_attention(q, k, v, int(block_size), scale)
+        return _grouped_attention(q, k, v, _block_plan(q.shape[2], k.shape[2], int(block_size)), scale)
     if pattern == "sliding":
         if window is None or window < 0:
             raise ValueError(f"sparse_attention: pattern 'sliding' needs window >= 0, got {window}")
-        return _sliding_attention(q, k, v, int(window), scale)
+        return _grouped_attention(q, k, v, _sliding_plan(q.shape[2], k.shape[2], int(window)), scale)
     if pattern == "topk":
         if not topk or topk < 1:
             raise ValueError(f"sparse_attention: pattern 'topk' needs topk >= 1, got {topk}")

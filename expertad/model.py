@@ -14,7 +14,7 @@ import torch
 import torch.nn as nn
 
 from .config import EXPERT_NAMES, ModelConfig
-from .modules import (BEVEncoder, CrossAttention, MixtureOfSparseExperts, PerceptionAdapter, PlannerHead,
+from .modules import (BEVEncoder, CrossAttention, HeadPool, MixtureOfSparseExperts, PerceptionAdapter, PlannerHead,
                       QueryTransformer, ValueHead, modality_token_features, modality_tokens, _ffn)
 
 __all__ = ["ExpertADS", "DenseADS", "build_model", "num_params", "OBS_KEYS", "ROUTING_KEYS"]
@@ -36,8 +36,9 @@ class _Base(nn.Module):
         self.tracking = QueryTransformer(cfg.history * cfg.agent_features, cfg)  # agent query [B, K, d]
         self.mapping = QueryTransformer(cfg.lane_points * cfg.lane_features, cfg)  # map query [B, M, d]
         self.ego_embed = nn.Parameter(torch.randn(cfg.num_ego_embed, d) * 0.02)  # learnable embedding
-        self.planner = PlannerHead(cfg)
-        self.value = ValueHead(cfg)
+        self.head_pool = HeadPool(cfg)
+        self.planner = PlannerHead(cfg, self.head_pool.out_features)
+        self.value = ValueHead(cfg, self.head_pool.out_features)
 
     # ------------------------------------------------------------------ input handling
     def _read(self, td) -> tuple[dict[str, torch.Tensor], torch.Size]:
@@ -85,8 +86,9 @@ class _Base(nn.Module):
         return torch.cat([agent_q, map_q, self.ego_embed.expand(b, -1, -1)], 1)  # F_ego [B, L, d]
 
     def _heads(self, feats, obs) -> dict[str, torch.Tensor]:
-        logits, waypoints = self.planner(feats, obs["ego"], obs["command"], obs["action_mask"])
-        value = self.value(feats, obs["ego"], obs["command"])
+        pooled = self.head_pool(feats, obs["ego"], obs["command"])  # [B, 3d]
+        logits, waypoints = self.planner(pooled, obs["action_mask"])
+        value = self.value(pooled)
         return {"logits": logits, "waypoints": waypoints, "state_value": value}
 
     def set_router_noise(self, enabled: bool) -> "_Base":

@@ -14,7 +14,7 @@ from .functional import GateOutput, noisy_top_k_gate, routing_stats, soft_top_k,
 
 __all__ = [
     "BEVEncoder", "PerceptionAdapter", "QueryTransformer", "CrossAttention", "SparseExpert",
-    "MixtureOfSparseExperts", "PlannerHead", "ValueHead", "modality_tokens", "modality_token_features",
+    "MixtureOfSparseExperts", "HeadPool", "PlannerHead", "ValueHead", "modality_tokens", "modality_token_features",
 ]
 
 
@@ -26,27 +26,27 @@ def _ffn(d: int, mult: int) -> nn.Sequential:
 class BEVEncoder(nn.Module):
     """Small CNN over the BEV raster history: [B, T, C, H, W] -> BEV tokens [B, H/4·W/4, d].
 
-    Each frame goes through the same two stride-2 convolutions; the per-frame features are
-    normalised and pooled over time (the paper's frame-agnostic BEV~), then projected to d and
-    given a learned position embedding (row-major cells, row 0 = rear, col 0 = left)."""
+    Every frame is patch-embedded by the same 4x4 / stride-4 convolution; the per-frame features
+    are normalised and pooled over time (the paper's frame-agnostic BEV~), mixed by a 3x3
+    convolution, projected to d and given a learned position embedding (row-major cells, row 0 =
+    rear, col 0 = left)."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         h = cfg.bev_hidden
-        self.conv1 = nn.Conv2d(cfg.bev_channels, h, 3, stride=2, padding=1)
-        self.conv2 = nn.Conv2d(h, 2 * h, 3, stride=2, padding=1)
-        self.norm = nn.LayerNorm(2 * h)
+        self.patch = nn.Conv2d(cfg.bev_channels, h, 4, stride=4)
+        self.norm = nn.GroupNorm(1, h)  # per-frame normalisation over (channels, cells)
+        self.mix = nn.Conv2d(h, 2 * h, 3, padding=1)
         self.proj = nn.Linear(2 * h, cfg.d_model)
         self.num_tokens = (cfg.bev_height // 4) * (cfg.bev_width // 4)
         self.pos = nn.Parameter(torch.randn(self.num_tokens, cfg.d_model) * 0.02)
 
     def forward(self, bev: torch.Tensor) -> torch.Tensor:
         b, t = bev.shape[:2]
-        x = F.relu(self.conv1(bev.flatten(0, 1)))  # [B·T, h, H/2, W/2]
-        x = F.relu(self.conv2(x))  # [B·T, 2h, H/4, W/4]
-        x = x.flatten(2).transpose(1, 2).reshape(b, t, self.num_tokens, -1)  # [B, T, N, 2h]
-        x = self.norm(x).mean(1)  # [B, N, 2h]  normalise, pool over time
-        return self.proj(x) + self.pos  # [B, N, d]
+        x = F.gelu(self.norm(self.patch(bev.flatten(0, 1))))  # [B·T, h, H/4, W/4]
+        x = x.view(b, t, *x.shape[1:]).mean(1)  # [B, h, H/4, W/4]  pool over time
+        x = F.gelu(self.mix(x))  # [B, 2h, H/4, W/4]
+        return self.proj(x.flatten(2).transpose(1, 2)) + self.pos  # [B, N, d]
 
 
 # --------------------------------------------------------------------------------------------
@@ -105,7 +105,8 @@ class CrossAttention(nn.Module):
         lk = context.shape[1]
         h = self.heads
         q = self.q_proj(query).view(b, lq, h, d // h).transpose(1, 2)  # [b, h, Lq, dh]
-        k, v = self.kv_proj(context).view(b, lk, 2, h, d // h).permute(2, 0, 3, 1, 4)  # [b, h, Lk, dh] each
+        # one contiguous copy for k and v: the blocked / banded gathers are slow on strided views
+        k, v = self.kv_proj(context).view(b, lk, 2, h, d // h).permute(2, 0, 3, 1, 4).contiguous()  # [b, h, Lk, dh]
         out = sparse_attention(q, k, v, self.pattern, **self.kw)  # [b, h, Lq, dh]
         return self.o_proj(out.transpose(1, 2).reshape(b, lq, d))
 
@@ -212,12 +213,12 @@ class SparseExpert(nn.Module):
         self.embed = nn.Linear(in_features, d)
         self.modality_norm = nn.LayerNorm(d)  # modality-specific normalisation
         self.token_norm = nn.LayerNorm(d)
-        self.token_mlp = _ffn(d, cfg.ffn_mult)
+        self.token_mlp = _ffn(d, cfg.expert_ffn_mult)
         self.query_norm = nn.LayerNorm(d)
         self.attn = CrossAttention(d, cfg.heads, self.pattern, block_size=cfg.block_size, window=cfg.window,
                                    topk=cfg.topk_keys)
         self.ffn_norm = nn.LayerNorm(d)
-        self.ffn = _ffn(d, cfg.ffn_mult)
+        self.ffn = _ffn(d, cfg.expert_ffn_mult)
 
     def forward(self, f_ego: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
         x = self.modality_norm(self.embed(tokens))  # F_expert [b, Lm, d]
@@ -284,8 +285,9 @@ class MixtureOfSparseExperts(nn.Module):
 
 
 # --------------------------------------------------------------------------------------------
-class _Pool(nn.Module):
-    """[B, L, d] (+ ego status) -> [B, 2d (+d)]: mean and max over the query tokens."""
+class HeadPool(nn.Module):
+    """Features of the planner and value heads: [B, L, d] (+ current ego status and command)
+    -> [B, 2d (+d)], mean and max over the query tokens (computed once, shared by both heads)."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
@@ -294,45 +296,44 @@ class _Pool(nn.Module):
         self.ego_status = (nn.Linear(cfg.ego_features + cfg.num_commands, d)
                            if cfg.planner_ego_status else None)
         self.out_features = 3 * d if cfg.planner_ego_status else 2 * d
+        scale = torch.ones(cfg.ego_features)
+        scale[0], scale[4] = 1 / 20, 1 / 5  # speed [m/s], acceleration [m/s^2] to O(1)
+        self.register_buffer("ego_scale", scale, persistent=False)
 
     def forward(self, feats: torch.Tensor, ego: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
         h = self.norm(feats)
         parts = [h.mean(1), h.amax(1)]
         if self.ego_status is not None:
-            status = torch.cat([ego[:, -1] * ego.new_tensor([1 / 20, 1, 1, 1, 1 / 5, 1] + [1] * (ego.shape[-1] - 6)),
-                                command], -1)
-            parts.append(self.ego_status(status))
+            parts.append(self.ego_status(torch.cat([ego[:, -1] * self.ego_scale, command], -1)))
         return torch.cat(parts, -1)
 
 
 class PlannerHead(nn.Module):
     """Planning module: logits over the 5 meta-actions (unavailable ones set to ``masked_logit``)
-    and ego waypoints [B, n_wp, 2] in metres at 1/2/3 s."""
+    and ego waypoints [B, n_wp, 2] in metres at 1/2/3 s, from the pooled features."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, cfg: ModelConfig, in_features: int):
         super().__init__()
-        self.pool = _Pool(cfg)
         hid = cfg.planner_hidden
-        self.trunk = nn.Sequential(nn.Linear(self.pool.out_features, hid), nn.GELU(), nn.Linear(hid, hid), nn.GELU())
+        self.trunk = nn.Sequential(nn.Linear(in_features, hid), nn.GELU(), nn.Linear(hid, hid), nn.GELU())
         self.logits = nn.Linear(hid, cfg.num_actions)
         self.waypoints = nn.Linear(hid, 2 * cfg.num_waypoints)
         self.scale, self.masked_logit, self.n_wp = cfg.waypoint_scale, cfg.masked_logit, cfg.num_waypoints
 
-    def forward(self, feats, ego, command, action_mask):
-        h = self.trunk(self.pool(feats, ego, command))
+    def forward(self, pooled: torch.Tensor, action_mask: torch.Tensor):
+        h = self.trunk(pooled)
         logits = self.logits(h).masked_fill(~action_mask, self.masked_logit)  # [B, 5]
         waypoints = self.waypoints(h).view(-1, self.n_wp, 2) * self.scale  # [B, 3, 2]
         return logits, waypoints
 
 
 class ValueHead(nn.Module):
-    """State value V(s) [B, 1] for PPO, from the same features as the planner."""
+    """State value V(s) [B, 1] for PPO, from the same pooled features as the planner."""
 
-    def __init__(self, cfg: ModelConfig):
+    def __init__(self, cfg: ModelConfig, in_features: int):
         super().__init__()
-        self.pool = _Pool(cfg)
         hid = cfg.planner_hidden
-        self.net = nn.Sequential(nn.Linear(self.pool.out_features, hid), nn.GELU(), nn.Linear(hid, 1))
+        self.net = nn.Sequential(nn.Linear(in_features, hid), nn.GELU(), nn.Linear(hid, 1))
 
-    def forward(self, feats, ego, command):
-        return self.net(self.pool(feats, ego, command))
+    def forward(self, pooled: torch.Tensor) -> torch.Tensor:
+        return self.net(pooled)
