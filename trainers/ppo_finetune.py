@@ -227,6 +227,7 @@ def train(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dic
     t_start = time.perf_counter()
     frames_at_start = int(counters["frames"])
     metrics: dict[str, float] = {}
+    t_first, frames_first = None, 0
     try:
         iterator = iter(collector)
         while counters["frames"] < total_frames:
@@ -247,6 +248,8 @@ def train(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dic
             t_collected = time.perf_counter()
             frames_before = int(counters["frames"])
             n_frames = data.numel()
+            if t_first is None:  # steady-state rate: from the first batch's arrival on
+                t_first, frames_first = t_collected, frames_before + n_frames
 
             # ---- schedules (functions of the frame counter: resume follows the same curve)
             in_warmup = frames_before < warmup
@@ -324,6 +327,8 @@ def train(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dic
             metrics["time/update"] = t_updated - t_collected
             metrics["time/fps"] = n_frames / max(t_updated - t_iter, 1e-9)
             metrics["time/fps_total"] = (counters["frames"] - frames_at_start) / max(t_updated - t_start, 1e-9)
+            if counters["frames"] > frames_first:
+                metrics["time/fps_steady"] = (counters["frames"] - frames_first) / max(t_updated - t_first, 1e-9)
 
             crossed_eval = eval_every and (counters["frames"] // eval_every > frames_before // eval_every
                                            or counters["frames"] >= total_frames)

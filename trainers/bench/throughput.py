@@ -1,0 +1,193 @@
+"""`expertad-bench throughput`: PPO training frames/s against the simulator's own rate, side by side.
+
+Rows, measured in one run, interleaved (raw, ppo x1, ppo x2, sb3, raw, ppo x1, ...), medians over
+`--repeats`:
+
+- raw gym env.step: highway-env's gymnasium env of the scenario (make_raw_env), random available
+  actions, no observation building, no policy: the simulator's rate;
+- torchrl env.step: `envs.make_env` of the same scenario (structured observation, transforms),
+  random actions, no policy;
+- PPO, 1 worker / 2 workers: the real trainer (`trainers.ppo_finetune.train`) with
+  MultiAsyncCollector (collection overlaps the update), steady-state frames/s (from the first
+  batch's arrival; process start-up and the first batch excluded);
+- SB3 PPO (if stable-baselines3 is installed): MlpPolicy on the raw gym env with highway-env's
+  Kinematics observation (SB3 cannot read our nested structured observation), same frames per
+  batch / minibatch / epochs, one process.
+
+Targets (issue 6): PPO x1 >= 0.95 x raw, PPO x2 >= 1.8 x PPO x1. Ratios are printed; the
+machine's cores are shared, so read the ratios rather than absolute figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "configs")
+LIGHT_MODEL = ["model.d_model=32", "+model.heads=2", "+model.tau=16", "+model.planner_hidden=64", "+model.bev_hidden=8"]
+
+
+def raw_env_rate(scenario: str, steps: int, seed: int) -> float:
+    from envs.make import make_raw_env
+
+    env = make_raw_env(scenario)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        action = env.unwrapped.get_available_actions() if hasattr(env.unwrapped, "get_available_actions") else None
+        a = int(rng.choice(action)) if action else int(rng.integers(env.action_space.n))
+        _, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            env.reset()
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def torchrl_env_rate(scenario: str, steps: int, seed: int) -> float:
+    import torch
+
+    from envs import make_env
+
+    torch.manual_seed(seed)
+    env = make_env(scenario, seed=seed)
+    env.rollout(3, break_when_any_done=False)  # warm-up
+    t0 = time.perf_counter()
+    env.rollout(steps, break_when_any_done=False)
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:
+    from hydra import compose, initialize_config_dir
+
+    from trainers.ppo_finetune import train
+
+    with tempfile.TemporaryDirectory() as run_dir:
+        overrides = [
+            f"run_dir={run_dir}", f"env.scenarios=[{scenario}]", f"seed={args.seed}",
+            f"collector.num_workers={workers}", "collector.async=true",
+            f"collector.frames_per_batch={args.frames_per_batch}",
+            f"train.total_frames={frames}", "train.warmup_frames=0", "train.actor_ramp_frames=0",
+            f"optim.num_epochs={args.epochs}", f"optim.mini_batch_size={args.mini_batch_size}",
+            "logger.eval_interval_frames=0", "logger.backend=null", "logger.progress_bar=false",
+            f"checkpoint.interval_frames={10 * frames}", "resume=false", "loss.kl_bc_coeff=0",
+        ] + (LIGHT_MODEL if args.light else [])
+        with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
+            cfg = compose("ppo_finetune", overrides=overrides)
+        summary = train(cfg)
+    m = summary["last_metrics"]
+    return {"fps": float(m.get("time/fps_steady", m["time/fps_total"])), "update_s": float(m["time/update"])}
+
+
+def sb3_rate(scenario: str, frames: int, args) -> float | None:
+    try:
+        from stable_baselines3 import PPO
+    except ImportError:
+        return None
+    import torch
+
+    import gymnasium as gym
+    import highway_env  # noqa: F401  (registers the ids)
+
+    from envs.make import scenario_config
+    from envs.scenarios import get_scenario
+
+    torch.set_num_threads(1)
+    # make_raw_env's observation is empty (the cheap baseline); SB3 gets highway-env's Kinematics.
+    sc = get_scenario(scenario)
+    config = scenario_config(sc)
+    config["observation"] = {"type": "Kinematics"}
+    env = gym.make(sc.env_id, config=config, disable_env_checker=True)
+    model = PPO("MlpPolicy", env, n_steps=args.frames_per_batch, batch_size=args.mini_batch_size,
+                n_epochs=args.epochs, device="cpu", seed=args.seed, verbose=0)
+    model.learn(total_timesteps=args.frames_per_batch)  # warm-up batch
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=frames, reset_num_timesteps=False)
+    rate = frames / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="expertad-bench throughput", description=__doc__.split("\n\n")[0])
+    p.add_argument("--scenario", default="highway")
+    p.add_argument("--frames", type=int, default=768, help="PPO / SB3 frames per measurement")
+    p.add_argument("--env-steps", type=int, default=300, help="steps per raw env measurement")
+    p.add_argument("--frames-per-batch", type=int, default=128)
+    p.add_argument("--mini-batch-size", type=int, default=64)
+    p.add_argument("--epochs", type=int, default=4)
+    p.add_argument("--light", action="store_true", help="light model (d_model 32) instead of the default")
+    p.add_argument("--repeats", type=int, default=2)
+    p.add_argument("--no-sb3", action="store_true")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None, help="write the figures to this file")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.frames < 2 * args.frames_per_batch:
+        print("expertad-bench throughput: --frames must be at least 2 x --frames-per-batch", file=sys.stderr)
+        return 2
+    rows: dict[str, list[float]] = {k: [] for k in ("raw", "torchrl", "ppo1", "ppo2", "sb3")}
+    updates: dict[str, list[float]] = {"ppo1": [], "ppo2": []}
+    for rep in range(args.repeats):
+        rows["raw"].append(raw_env_rate(args.scenario, args.env_steps, args.seed + rep))
+        rows["torchrl"].append(torchrl_env_rate(args.scenario, args.env_steps, args.seed + rep))
+        for workers in (1, 2):
+            r = ppo_rate(args.scenario, args.frames, workers, args)
+            rows[f"ppo{workers}"].append(r["fps"])
+            updates[f"ppo{workers}"].append(r["update_s"])
+        if not args.no_sb3:
+            s = sb3_rate(args.scenario, args.frames, args)
+            if s is not None:
+                rows["sb3"].append(s)
+        print(f"repeat {rep + 1}/{args.repeats}: " + ", ".join(f"{k} {v[-1]:.1f}" for k, v in rows.items() if v),
+              file=sys.stderr)
+    med = {k: statistics.median(v) for k, v in rows.items() if v}
+    labels = {
+        "raw": "raw gym env.step (random actions)",
+        "torchrl": "torchrl make_env step (obs builder, random)",
+        "ppo1": "PPO training, 1 worker (async)",
+        "ppo2": "PPO training, 2 workers (async)",
+        "sb3": "SB3 PPO MlpPolicy on raw gym env",
+    }
+    model = "light (d_model 32)" if args.light else "default Expert-ADS"
+    print(f"\nthroughput on {args.scenario}: {model}, frames_per_batch {args.frames_per_batch}, "
+          f"{args.epochs} epochs x minibatch {args.mini_batch_size}; medians of {args.repeats} interleaved repeats")
+    print(f"{'':46s} {'frames/s':>9s}")
+    for key, label in labels.items():
+        if key in med:
+            print(f"{label:46s} {med[key]:9.1f}")
+    ratios = {
+        "ppo1 / raw": med["ppo1"] / med["raw"],
+        "ppo1 / torchrl env": med["ppo1"] / med["torchrl"],
+        "ppo2 / ppo1": med["ppo2"] / med["ppo1"],
+    }
+    if "sb3" in med:
+        ratios["ppo1 / sb3"] = med["ppo1"] / med["sb3"]
+    targets = {"ppo1 / raw": 0.95, "ppo2 / ppo1": 1.8}
+    for name, value in ratios.items():
+        target = targets.get(name)
+        verdict = "" if target is None else f"  (target >= {target}: {'met' if value >= target else 'NOT met'})"
+        print(f"{name:46s} {value:9.2f}{verdict}")
+    print(f"{'median update time per batch, 1 / 2 workers [s]':46s} "
+          f"{statistics.median(updates['ppo1']):.2f} / {statistics.median(updates['ppo2']):.2f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"args": vars(args), "runs": rows, "medians": med, "ratios": ratios,
+                                               "update_s": updates}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
