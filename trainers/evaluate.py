@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from envs.scenarios import SCENARIOS, SKILL_GROUPS, get_scenario
-from trainers.metrics import EpisodeRecord, aggregate, paired_comparison, time_to_collision
+from trainers.metrics import EpisodeRecord, aggregate, offroad_events, paired_comparison, time_to_collision
 
 ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
 EXIT_BAD_INPUT = 2
@@ -315,8 +315,6 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
     finally:
         env.close()
 
-    from trainers.metrics import offroad_events
-
     record = EpisodeRecord(
         scenario=task.scenario,
         seed=task.seed,
@@ -587,12 +585,6 @@ def markdown_report(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
-
-
 def _finite(obj: Any) -> Any:
     """NaN / inf -> None, recursively (strict JSON)."""
     if isinstance(obj, float):
@@ -749,7 +741,6 @@ def evaluate_dataset(policies: Sequence[PolicySpec], directory: str, split: str 
     `load_dataset`'s default split (the one BC validates on).
     """
     import torch
-    from tensordict import TensorDict  # noqa: F401  (the batches are TensorDicts)
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from envs.dataset import DatasetError, load_dataset
