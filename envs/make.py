@@ -179,6 +179,7 @@ class ScenarioWrapper(gym.Wrapper):
         self._route_lengths: np.ndarray = np.zeros(1)
         self._route_index = 0
         self._progress = 0.0
+        self._reached = False
         self._exit_x = (0.0, 1.0)
 
     # -------------------------------------------------------------------- gym API
@@ -245,6 +246,7 @@ class ScenarioWrapper(gym.Wrapper):
         self._route_lengths[-1] = min(self._route_lengths[-1], ARRIVAL_DISTANCE) if len(route) > 1 else self._route_lengths[-1]
         self._route_index = 0
         self._progress = 0.0
+        self._reached = False
         self._route_start = 0.0
         if self.scenario.goal_kind == "arrival":
             # measure from where the ego starts, so that every episode starts at progress 0
@@ -258,6 +260,13 @@ class ScenarioWrapper(gym.Wrapper):
             self._exit_x = (start, max(end, start + 1.0))
 
     def _arrived(self, env: Any, truncated: bool) -> bool:
+        """Goal reached: sticky within an episode once the destination / exit has been reached."""
+        if self._reached:
+            return True
+        self._reached = self._goal_test(env, truncated) and self.scenario.goal_kind != "duration"
+        return self._reached or self._goal_test(env, truncated)
+
+    def _goal_test(self, env: Any, truncated: bool) -> bool:
         ego = env.vehicle
         kind = self.scenario.goal_kind
         if kind == "duration":
@@ -271,6 +280,8 @@ class ScenarioWrapper(gym.Wrapper):
         route = self.builder.route
         if len(route) < 2:
             return False
+        if ego.lane_index[0] == route[-1][1]:  # already on a road leaving the destination node
+            return True
         if tuple(ego.lane_index[:2]) != tuple(route[-1][:2]):
             return False
         s = ego.lane.local_coordinates(ego.position)[0]

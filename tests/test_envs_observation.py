@@ -133,3 +133,16 @@ def test_multisync_collector_with_two_workers():
     for key in ("bev", "action_mask", ("next", "collision_penalty"), ("next", "route_progress")):
         assert key in batch.keys(True)
     assert torch.isfinite(batch["bev"]).all()
+
+
+@pytest.mark.parametrize("name,action", [("roundabout", 3), ("intersection", IDLE)])
+def test_arrival_is_reached_and_sticky(name, action):
+    env = make_env(name, seed=0)
+    rollout = env.rollout(12, policy=lambda td: td.set("action", torch.tensor(action)), break_when_any_done=True)
+    nxt = rollout["next"]
+    arrived = nxt["arrived"].squeeze(-1)
+    assert not nxt["crashed"].any() and arrived.any()
+    first = int(arrived.nonzero()[0])
+    assert arrived[first:].all() and not arrived[:first].any()
+    assert (nxt["route_progress"][first:] == 1).all() and (nxt["route_progress"][:first] < 1).all()
+    assert not rollout["arrived"][0].item() and rollout["route_progress"][0].item() == 0.0

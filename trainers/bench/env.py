@@ -6,8 +6,9 @@ alternately (raw, ours, raw, ours, ...) with the same seed and the IDLE action, 
 median step times [ms], the observation builder's own median time, and the overhead ratios
 (ours - raw) / raw and builder / raw.
 
-Scaling: `MultiSyncCollector` with 1 and with 2 worker processes (random policy), alternated, frames/s
-medians and their ratio.
+Scaling: `MultiSyncCollector` with 1 and with 2 worker processes (random policy; masked actions run as
+IDLE), both started up front and their batches alternated, frames/s medians and their ratio.
+Machines are shared: read the ratios, not the absolute times.
 """
 
 from __future__ import annotations
@@ -65,33 +66,43 @@ def _time_overhead(name: str, steps: int, warmup: int, seed: int) -> dict[str, f
             "overhead": (ours_ms - raw_ms) / raw_ms, "build_ratio": build_ms / raw_ms}
 
 
-def _collector_fps(name: str, workers: int, frames: int, batches: int, seed: int) -> list[float]:
+def _collector_scaling(name: str, frames: int, batches: int, seed: int) -> tuple[list[float], list[float]]:
+    """frames/s of a 1-worker and a 2-worker MultiSyncCollector, their batches alternated (A B A B ...).
+
+    Sync workers wait for the main process between batches, so the idle collector does not compete.
+    """
     from torchrl.collectors import MultiSyncCollector
 
-    factories = [functools.partial(env_factory, name, seed=seed + w) for w in range(workers)]
-    collector = MultiSyncCollector(factories, policy=None, frames_per_batch=frames, total_frames=-1)
-    rates = []
+    def collector(workers: int) -> MultiSyncCollector:
+        factories = [functools.partial(env_factory, name, seed=seed + w) for w in range(workers)]
+        return MultiSyncCollector(factories, policy=None, frames_per_batch=frames, total_frames=-1)
+
+    collectors = []
+    rates: tuple[list[float], list[float]] = ([], [])
     try:
-        it = iter(collector)
-        next(it)  # warm-up batch (worker start, first resets)
+        collectors = [collector(1), collector(2)]
+        iterators = [iter(c) for c in collectors]
+        for it in iterators:
+            next(it)  # warm-up batch (worker start, first resets)
         for _ in range(batches):
-            t0 = time.perf_counter()
-            batch = next(it)
-            rates.append(batch.numel() / (time.perf_counter() - t0))
+            for rate, it in zip(rates, iterators):
+                t0 = time.perf_counter()
+                batch = next(it)
+                rate.append(batch.numel() / (time.perf_counter() - t0))
     finally:
-        collector.shutdown()
+        for c in collectors:
+            c.shutdown()
     return rates
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="expertad-bench env", description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenario names")
-    parser.add_argument("--steps", type=int, default=30, help="timed steps per scenario (each of raw and ours)")
+    parser.add_argument("--steps", type=int, default=20, help="timed steps per scenario (each of raw and ours)")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--collector-scenario", default="highway")
-    parser.add_argument("--frames", type=int, default=80, help="frames per collector batch")
-    parser.add_argument("--batches", type=int, default=2, help="timed batches per collector and round")
-    parser.add_argument("--rounds", type=int, default=2, help="1-worker/2-worker alternations")
+    parser.add_argument("--frames", type=int, default=60, help="frames per collector batch")
+    parser.add_argument("--batches", type=int, default=3, help="timed batches per collector (alternated)")
     parser.add_argument("--skip-collector", action="store_true")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
@@ -109,10 +120,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{100 * r['overhead']:8.1f}% {100 * r['build_ratio']:9.1f}%", flush=True)
 
     if not args.skip_collector:
-        one, two = [], []
-        for _ in range(args.rounds):
-            one += _collector_fps(args.collector_scenario, 1, args.frames, args.batches, args.seed)
-            two += _collector_fps(args.collector_scenario, 2, args.frames, args.batches, args.seed)
+        one, two = _collector_scaling(args.collector_scenario, args.frames, args.batches, args.seed)
         f1, f2 = statistics.median(one), statistics.median(two)
         print(f"\nMultiSyncCollector on {args.collector_scenario!r}, random policy, {args.frames} frames/batch")
         print(f"1 worker: {f1:.1f} frames/s   2 workers: {f2:.1f} frames/s   scaling: {f2 / f1:.2f}x")
