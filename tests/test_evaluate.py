@@ -232,3 +232,10 @@ def test_bad_dataset_folder(tmp_path, capsys, checkpoint):
     assert code == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and "does not exist" in err and len(err.strip().splitlines()) == 1
+
+
+def test_checkpoint_labels_stay_apart():
+    from trainers.evaluate import _unique_labels
+
+    assert _unique_labels(["runs/a/best.pt", "runs/b/best.pt"]) == ["a/best.pt", "b/best.pt"]
+    assert _unique_labels(["x/best.pt", "x/best.pt"]) == ["x/best.pt", "x/best.pt #2"]

@@ -851,11 +851,18 @@ def _policies_from_args(args) -> list[PolicySpec]:
 def _unique_labels(paths: Sequence[str]) -> list[str]:
     """Shortest path suffixes that tell the checkpoints apart (`a/best.pt`, `b/best.pt`)."""
     parts = [Path(p).parts for p in paths]
+    labels = list(paths)
     for depth in range(1, max((len(p) for p in parts), default=1) + 1):
-        labels = ["/".join(p[-depth:]) for p in parts]
-        if len(set(labels)) == len(labels):
-            return labels
-    return list(paths)
+        candidate = ["/".join(p[-depth:]) for p in parts]
+        if len(set(candidate)) == len(candidate):
+            return candidate
+    # The same file given twice: number the repeats so their results stay apart.
+    seen: dict[str, int] = {}
+    for i, label in enumerate(labels):
+        seen[label] = seen.get(label, 0) + 1
+        if seen[label] > 1:
+            labels[i] = f"{label} #{seen[label]}"
+    return labels
 
 
 def main(argv: Sequence[str] | None = None) -> int:
