@@ -45,10 +45,14 @@ def _key_name(key: Any) -> str:
 
 
 def _to_ego_frame(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
-    """World points [..., 2] into the ego frame of `pose` (x, y, heading) broadcast over [...]."""
+    """World points [..., 2] into the ego frame of `pose` (x, y, heading) broadcast over [...].
+
+    Same frame as the observation (envs.observation.EgoFrame): x forward, y to the ego's left;
+    highway-env's world y axis is drawn downwards, hence the sign of the second component.
+    """
     c, s = torch.cos(pose[..., 2]), torch.sin(pose[..., 2])
     d = points - pose[..., :2]
-    return torch.stack([d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c], dim=-1)
+    return torch.stack([d[..., 0] * c + d[..., 1] * s, d[..., 0] * s - d[..., 1] * c], dim=-1)
 
 
 def add_bc_targets(episode: TensorDictBase, episode_id: int) -> TensorDictBase:
