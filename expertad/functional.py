@@ -164,52 +164,52 @@ class _GroupPlan(NamedTuple):
 
 def _plan_from_sets(lq: int, lk: int, group_of_query: list[int], keys_of_group: list[list[int]],
                     allowed) -> _GroupPlan:
+    # allowed(i [.., r, 1], j [.., 1, S]) -> bool: the exact C_i membership, vectorised
     groups = sorted(set(group_of_query))
     members = {g: [i for i in range(lq) if group_of_query[i] == g] for g in groups}
     r = max(len(m) for m in members.values())
     span = max(len(keys_of_group[g]) for g in groups)
-    q_idx, out_idx = [], [0] * lq
-    k_idx, mask = [], torch.zeros(len(groups), r, span, dtype=torch.bool)
+    q_idx, out_idx, k_idx, n_keys = [], [0] * lq, [], []
     for gi, g in enumerate(groups):
-        rows = members[g] + [members[g][-1]] * (r - len(members[g]))  # pad with a repeat (discarded)
-        keys = keys_of_group[g] + [keys_of_group[g][-1]] * (span - len(keys_of_group[g]))
         for slot, i in enumerate(members[g]):
             out_idx[i] = gi * r + slot
-        q_idx += rows
-        k_idx += keys
-        for slot, i in enumerate(rows):
-            for col, j in enumerate(keys):
-                mask[gi, slot, col] = col < len(keys_of_group[g]) and allowed(i, j)
+        q_idx += members[g] + [members[g][-1]] * (r - len(members[g]))  # pad with a repeat (discarded)
+        k_idx += keys_of_group[g] + [keys_of_group[g][-1]] * (span - len(keys_of_group[g]))
+        n_keys.append(len(keys_of_group[g]))
     q_idx_t, out_idx_t, k_idx_t = (torch.tensor(x, dtype=torch.long) for x in (q_idx, out_idx, k_idx))
-    ident = torch.arange(lq)
-    plain_q = len(q_idx) == lq and bool((q_idx_t == ident).all())
+    g_count = len(groups)
+    i_t, j_t = q_idx_t.view(g_count, r, 1), k_idx_t.view(g_count, 1, span)
+    real_key = torch.arange(span).view(1, 1, span) < torch.tensor(n_keys).view(g_count, 1, 1)
+    mask = real_key & allowed(i_t, j_t)  # [G, r, S]
+    plain_q = len(q_idx) == lq and bool((q_idx_t == torch.arange(lq)).all())
     plain_k = len(k_idx) == lk and bool((k_idx_t == torch.arange(lk)).all())
-    return _GroupPlan(len(groups), r, span, None if plain_q else q_idx_t, None if plain_q else out_idx_t,
+    return _GroupPlan(g_count, r, span, None if plain_q else q_idx_t, None if plain_q else out_idx_t,
                       None if plain_k else k_idx_t, None if bool(mask.all()) else mask)
 
 
 @functools.lru_cache(maxsize=256)
 def _block_plan(lq: int, lk: int, m: int) -> _GroupPlan:
     # C_i = {j : floor(j/m) = floor(c(i)/m)}: one group per key block that holds some query centre
-    c = _centres_cpu(lq, lk).tolist()
-    blk = [ci // m for ci in c]
+    centres = _centres_cpu(lq, lk)
+    blk = (centres // m).tolist()
     nb = -(-lk // m)
     keys = [list(range(b * m, min((b + 1) * m, lk))) for b in range(nb)]
-    return _plan_from_sets(lq, lk, blk, keys, lambda i, j: j // m == blk[i])
+    return _plan_from_sets(lq, lk, blk, keys, lambda i, j: j // m == centres[i] // m)
 
 
 @functools.lru_cache(maxsize=256)
 def _sliding_plan(lq: int, lk: int, w: int) -> _GroupPlan:
     # C_i = [c(i) - w, c(i) + w] ∩ [0, Lk): chunks of r consecutive queries share the union of
     # their bands (Longformer-style chunked band), the exact band is restored by the mask
-    c = _centres_cpu(lq, lk).tolist()
+    centres = _centres_cpu(lq, lk)
+    c = centres.tolist()
     r = max(1, min(lq, math.ceil((2 * w + 1) * lq / lk)))
     chunk = [i // r for i in range(lq)]
     keys = []
     for g in range(-(-lq // r)):
         first, last = c[g * r], c[min(lq, (g + 1) * r) - 1]
         keys.append(list(range(max(0, first - w), min(lk, last + w + 1))))
-    return _plan_from_sets(lq, lk, chunk, keys, lambda i, j: abs(j - c[i]) <= w)
+    return _plan_from_sets(lq, lk, chunk, keys, lambda i, j: (j - centres[i]).abs() <= w)
 
 
 def _softmax(x: torch.Tensor) -> torch.Tensor:

@@ -27,3 +27,12 @@ def random_obs(batch=(4,), seed=0, cfg=None) -> TensorDict:
     return TensorDict({"bev": bev, "agents": agents, "map": lanes, "ego": ego,
                        "nav": TensorDict({"command": command, "ref_points": ref}, batch_size=batch),
                        "action_mask": mask}, batch_size=batch)
+
+
+def one_thread():
+    """Generator for an autouse fixture: the model tests run single-threaded (on a loaded 2-core
+    machine two intra-op threads make small-tensor forwards ~30x slower), then restore."""
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)

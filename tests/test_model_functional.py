@@ -6,7 +6,10 @@ import pytest
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from _model_obs import one_thread
 from expertad import noisy_top_k_gate, query_key_centres, soft_top_k, sparse_attention, switch_loss
+
+_single_thread = pytest.fixture(autouse=True, scope="module")(one_thread)
 
 
 def paper_scores(batch, d, scale=1.0, seed=0, dtype=torch.float32):

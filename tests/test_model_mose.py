@@ -1,0 +1,122 @@
+"""Mixture of Sparse Experts: real sparse dispatch, equivalence with the dense mixture, batch
+independence, gradients into the gate, router noise."""
+
+import pytest
+import torch
+
+from _model_obs import one_thread, random_obs
+from expertad import EXPERT_NAMES, build_model, switch_loss
+from expertad.modules import modality_tokens
+
+_single_thread = pytest.fixture(autouse=True, scope="module")(one_thread)
+
+
+def trunk_inputs(model, batch=6, seed=0):
+    obs, _ = model._read(random_obs((batch,), seed=seed))
+    bev = model.bev_encoder(obs["bev"])
+    f_ego = model._queries(obs, bev, bev)
+    return f_ego, modality_tokens(obs, bev)
+
+
+def dense_mixture(mose, f_ego, tokens, weights):
+    """Reference: run every expert on every sample and mix with the routing weights (eq. MoE)."""
+    out = torch.zeros_like(f_ego)
+    for e, (name, expert) in enumerate(mose.experts.items()):
+        out = out + weights[:, e, None, None] * expert(f_ego, tokens[name])
+    return out
+
+
+@pytest.mark.parametrize("sparse_attention", [True, False])
+def test_sparse_dispatch_equals_dense_mixture_with_all_experts(sparse_attention):
+    torch.manual_seed(0)
+    model = build_model({"top_k": 8, "sparse_attention": sparse_attention}).eval()
+    with torch.no_grad():
+        f_ego, tokens = trunk_inputs(model)
+        out, gate = model.mose(f_ego, tokens)
+        assert gate.mask.eq(1).all()
+        torch.testing.assert_close(out, dense_mixture(model.mose, f_ego, tokens, gate.probs), atol=1e-5, rtol=1e-5)
+
+
+def test_router_off_runs_all_experts_softmax_weighted():
+    torch.manual_seed(0)
+    model = build_model({"use_router": False}).eval()
+    with torch.no_grad():
+        f_ego, tokens = trunk_inputs(model)
+        out, gate = model.mose(f_ego, tokens)
+        assert gate.mask.eq(1).all()
+        torch.testing.assert_close(gate.weights, gate.probs)
+        torch.testing.assert_close(out, dense_mixture(model.mose, f_ego, tokens, gate.probs), atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("top_k", [1, 2, 4])
+def test_only_selected_experts_run(top_k):
+    torch.manual_seed(1)
+    model = build_model({"top_k": top_k}).eval()
+    seen = {name: [] for name in EXPERT_NAMES}
+    hooks = [expert.register_forward_hook(lambda mod, args, out, name=name: seen[name].append(args[0].shape[0]))
+             for name, expert in model.mose.experts.items()]
+    try:
+        with torch.no_grad():
+            f_ego, tokens = trunk_inputs(model, batch=10)
+            out, gate = model.mose(f_ego, tokens)
+    finally:
+        for h in hooks:
+            h.remove()
+    counts = gate.mask.sum(0).long().tolist()
+    assert gate.mask.sum(-1).eq(top_k).all()
+    for e, name in enumerate(EXPERT_NAMES):
+        # each expert ran at most once, on exactly the samples routed to it
+        assert seen[name] == ([counts[e]] if counts[e] else []), (name, seen[name], counts[e])
+    assert sum(sum(v) for v in seen.values()) == 10 * top_k
+    # and the result is the weighted mixture over the selected experts only
+    with torch.no_grad():
+        ref = dense_mixture(model.mose, f_ego, tokens, gate.weights)
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("cfg", [{"kind": "expert"}, {"kind": "expert", "top_k": 1}, {"kind": "dense"}])
+def test_sample_output_independent_of_batch(cfg):
+    torch.manual_seed(2)
+    model = build_model(cfg).eval()
+    batch = random_obs((7,), seed=3)
+    with torch.no_grad():
+        full = model(batch.clone())
+        for i in (0, 3, 6):
+            alone = model(batch[i:i + 1].clone())
+            for key in model.out_keys:
+                torch.testing.assert_close(alone[key][0], full[key][i], atol=1e-5, rtol=1e-4)
+        # reversing the batch permutes the outputs and nothing else
+        rev = model(batch.flip(0).clone() if hasattr(batch, "flip") else batch[torch.arange(6, -1, -1)].clone())
+        torch.testing.assert_close(rev["logits"], full["logits"].flip(0), atol=1e-5, rtol=1e-4)
+
+
+def test_gradients_reach_gate_through_task_and_switch_loss():
+    torch.manual_seed(3)
+    model = build_model({}).train()
+    out = model(random_obs((8,), seed=4))
+    task = out["logits"].log_softmax(-1)[:, 1].mean() + out["waypoints"].square().mean()
+    g_task = torch.autograd.grad(task, [model.mose.w_gate], retain_graph=True)[0]
+    assert g_task.abs().sum() > 0
+    sw = switch_loss(out["router_probs"], out["expert_mask"])
+    g_sw, g_noise = torch.autograd.grad(sw, [model.mose.w_gate, model.mose.w_noise])
+    assert g_sw.abs().sum() > 0 and g_noise.abs().sum() > 0  # noise scale is learnt too
+
+
+def test_router_noise_absent_in_eval_and_when_disabled():
+    torch.manual_seed(4)
+    model = build_model({})
+    obs = random_obs((16,), seed=5)
+    model.eval()
+    with torch.no_grad():
+        a, b = model(obs.clone()), model(obs.clone())
+        torch.testing.assert_close(a["router_logits"], b["router_logits"])
+        torch.testing.assert_close(a["logits"], b["logits"])
+        model.train()
+        n1, n2 = model(obs.clone()), model(obs.clone())
+        assert not torch.allclose(n1["router_logits"], n2["router_logits"])
+        model.set_router_noise(False)  # PPO: deterministic routing even in train mode
+        d1, d2 = model(obs.clone()), model(obs.clone())
+        torch.testing.assert_close(d1["router_logits"], d2["router_logits"])
+        torch.testing.assert_close(d1["router_logits"], a["router_logits"])
+        torch.testing.assert_close(d1["expert_mask"], a["expert_mask"])
+    assert build_model({"noisy_gating": False}).mose.noise_enabled is False
