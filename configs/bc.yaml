@@ -1,0 +1,60 @@
+# Behaviour cloning: python trainers/bc.py data.path=DIR model=expert|dense run_dir=RUN_DIR train.epochs=E
+defaults:
+  - model: expert
+  - _self_
+
+seed: 0
+# One folder per run; in a multirun (-m) each job gets its own (Hydra's job output dir, or
+# RUN_DIR/<job number> when run_dir is given on the command line).
+run_dir: ${hydra:runtime.output_dir}
+
+data:
+  path: null            # TED dataset folder (expertad-collect --out); null -> the embedded default demo set
+  val_fraction: 0.15    # share of episodes held out for validation
+  verify_checksums: true
+  default:              # collected once when data.path is null, then reused
+    out: data/default_demo
+    scenarios: [highway, merge]
+    episodes: 6         # per scenario
+    seed: 1000
+    workers: 1
+
+train:
+  epochs: 10            # total epochs of the run (a resume continues up to this number)
+  batch_size: 64
+  resume: false         # continue RUN_DIR/checkpoints/last.pt
+  grad_clip: 1.0        # max grad norm; 0 = off
+  num_threads: 0        # torch threads; 0 = leave as is
+  progress: true        # tqdm bar
+
+optim:
+  lr: 3.0e-4
+  weight_decay: 1.0e-4
+
+loss:
+  action: 1.0           # action cross-entropy
+  waypoint: 0.1         # waypoint L2 [m], masked where the logged future is missing
+  switch: 0.01          # alpha_4 * switch loss (Expert-ADS only)
+  value: 0.0            # critic warm start on discounted returns-to-go; 0 = off
+  gamma: 0.99           # discount of the returns-to-go
+
+dagger:
+  rounds: 0             # DAgger rounds after the BC epochs (0 = plain BC)
+  episodes: 4           # learner roll-outs per scenario and round
+  epochs: 2             # training epochs on the aggregate after each round
+  scenarios: ${data.default.scenarios}
+  seed: 50000
+  max_steps: 40         # per roll-out
+
+logger:
+  backend: csv          # csv | tensorboard | none
+  exp_name: bc
+
+hydra:
+  run:
+    dir: outputs/bc/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/bc/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

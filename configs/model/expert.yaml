@@ -1,0 +1,26 @@
+# Expert-ADS (expertad.ModelConfig). Observation sizes are read from the env / dataset, not set here.
+kind: expert
+d_model: 64
+heads: 4
+ffn_mult: 2
+bev_hidden: 16
+num_ego_embed: 2
+planner_hidden: 128
+# Perception Adapter (ablations: use_pa, tau, pa_mlp, pa_residual)
+use_pa: true
+tau: 32
+pa_epsilon: 0.05
+pa_iters: 50
+pa_mlp: true
+pa_residual: true
+# MoSE (ablations: top_k, use_router, sparse_attention)
+num_experts: 8
+top_k: 4
+use_router: true
+noisy_gating: true  # noise only in training mode (BC); the eval/PPO path is deterministic
+noise_epsilon: 0.01
+sparse_attention: true
+block_size: 8
+window: 4
+topk_keys: 8
+waypoint_scale: 20.0  # [m] per unit of the waypoint head's output

@@ -1,0 +1,200 @@
+"""Behaviour cloning: learning, checkpoints, exact resume, DAgger, CLI and the early errors."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+import trainers.bc as bc
+from envs.dataset import DatasetError
+from policies import load_policy
+from trainers.bc_utils import bc_view, epoch_batches, returns_to_go
+from trainers.checkpoint import CheckpointError, load_checkpoint
+from trainers.open_loop import OpenLoopMetrics, planned_collisions
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["model.d_model=16", "model.heads=2", "model.tau=8", "model.planner_hidden=32", "model.bev_hidden=4",
+        "train.progress=false", "logger.backend=csv", "train.num_threads=1"]
+TINY_DENSE = ["model.d_model=16", "model.heads=2", "+model.tau=8", "model.planner_hidden=32", "model.bev_hidden=4",
+              "train.progress=false", "train.num_threads=1"]
+
+
+def make_cfg(*overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base=None):
+        return compose("bc", overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    """2 highway + 2 merge demonstrator episodes (~90 transitions)."""
+    from envs.collect import collect
+
+    out = tmp_path_factory.mktemp("data") / "tiny"
+    collect(["highway", "merge"], episodes=2, seed=0, out=str(out), progress=False)
+    return out
+
+
+def test_returns_to_go_restart_at_episode_boundaries():
+    r = torch.tensor([1.0, 1.0, 1.0, 2.0, 2.0])
+    ep = torch.tensor([0, 0, 0, 1, 1])
+    torch.testing.assert_close(returns_to_go(r, ep, 0.5), torch.tensor([1.75, 1.5, 1.0, 3.0, 2.0]))
+
+
+def test_epoch_batches_depend_only_on_seed_and_epoch():
+    a = epoch_batches(10, 4, seed=1, epoch=3)
+    b = epoch_batches(10, 4, seed=1, epoch=3)
+    c = epoch_batches(10, 4, seed=1, epoch=4)
+    assert all(torch.equal(x, y) for x, y in zip(a, b))
+    assert not all(torch.equal(x, y) for x, y in zip(a, c))
+    assert sorted(torch.cat(a).tolist()) == list(range(10)) and [len(x) for x in a] == [4, 4, 2]
+
+
+def test_open_loop_metrics():
+    wp = torch.tensor([[[5.0, 0.0], [10.0, 0.0], [15.0, 0.0]]])
+    future = torch.tensor([[[5.0, 0.0], [10.0, 3.0], [15.0, 4.0]]])
+    agents = torch.tensor([[[[50.0, 0.0], [50.0, 0.0], [16.0, 1.0]]]])  # overlaps the ego box only at 3 s
+    coll = planned_collisions(wp, agents, torch.ones(1, 1, 3, dtype=torch.bool))
+    assert coll.tolist() == [[False, False, True]]
+    assert not planned_collisions(wp, agents, torch.zeros(1, 1, 3, dtype=torch.bool)).any()
+    m = OpenLoopMetrics()
+    m.update({"logits": torch.tensor([[0.0, 1.0, 0.0, 0.0, 0.0]]), "waypoints": wp}, torch.tensor([1]), future,
+             torch.tensor([[True, True, False]]), agents, torch.ones(1, 1, 3, dtype=torch.bool))
+    res = m.compute()
+    assert res["action_accuracy"] == 1.0 and res["l2_1s"] == 0.0 and res["l2_2s"] == 3.0
+    assert res["l2_3s"] == 0.0  # masked horizon: no sample, reported as 0 over no counts
+    assert res["collision_3s"] == 1.0 and res["collision_1s"] == 0.0
+
+
+def test_overfits_a_tiny_dataset(tiny_data, tmp_path):
+    cfg = make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "train.epochs=120", "train.batch_size=64",
+                   "data.val_fraction=0.5", "optim.lr=5e-3", "loss.waypoint=0.01", *TINY)
+    res = bc.train(cfg)
+    assert res["interrupted"] is False
+    actor, _, meta = load_policy(tmp_path / "checkpoints" / "last.pt", model_kind="expert")
+    from envs.dataset import load_dataset
+
+    loaded = load_dataset(tiny_data, val_fraction=0.5, seed=0)
+    train_view = bc_view(loaded.train, 0.99)
+    metrics = bc.evaluate(actor, train_view, 256, {"action": 1.0, "waypoint": 0.1, "switch": 0.0, "value": 0.0})
+    assert metrics["action_accuracy"] >= 0.95, metrics
+    assert meta["counters"]["epoch"] == 120
+    assert (tmp_path / "checkpoints" / "best.pt").is_file()
+    assert (tmp_path / "logs" / "bc" / "scalars" / "val" / "action_accuracy.csv").is_file()
+    assert (tmp_path / "logs" / "bc" / "scalars" / "val" / "collision_3s.csv").is_file()
+    assert (tmp_path / "logs" / "bc" / "scalars" / "train" / "expert_load_0.csv").is_file()
+    # weights_only=True loads the training checkpoint with plain torch
+    raw = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
+    assert {"model", "optimizer", "rng"} <= set(raw["tensors"])
+
+
+def _weights(path):
+    tensors, meta = load_checkpoint(path)
+    return tensors["model"], tensors["optimizer"], meta
+
+
+def _assert_same_state(a, b):
+    (ma, oa, meta_a), (mb, ob, meta_b) = a, b
+    assert ma.keys() == mb.keys()
+    for k in ma:
+        assert torch.equal(ma[k], mb[k]), k
+    for pid, state in oa["state"].items():
+        for name, value in state.items():
+            assert torch.equal(torch.as_tensor(value), torch.as_tensor(ob["state"][pid][name])), (pid, name)
+    for key in ("epoch", "global_step", "best_val_loss"):
+        assert meta_a["counters"][key] == meta_b["counters"][key]
+
+
+def test_resume_equals_uninterrupted(tiny_data, tmp_path, monkeypatch):
+    common = [f"data.path={tiny_data}", "train.batch_size=32", *TINY]
+    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'full'}", "train.epochs=2"))
+    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'split'}", "train.epochs=1"))
+    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'split'}", "train.epochs=2", "train.resume=true"))
+    full = _weights(tmp_path / "full" / "checkpoints" / "last.pt")
+    _assert_same_state(full, _weights(tmp_path / "split" / "checkpoints" / "last.pt"))
+
+    # Ctrl-C in the middle of an epoch: a final checkpoint, then an exact continuation
+    calls = {"n": 0}
+    real_loss = bc.bc_loss
+
+    def interrupting_loss(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real_loss(*args, **kwargs)
+
+    monkeypatch.setattr(bc, "bc_loss", interrupting_loss)
+    res = bc.train(make_cfg(*common, f"run_dir={tmp_path / 'ctrlc'}", "train.epochs=2"))
+    assert res["interrupted"] is True
+    meta = load_checkpoint(tmp_path / "ctrlc" / "checkpoints" / "last.pt")[1]
+    assert meta["counters"]["interrupted"] and meta["counters"]["step_in_epoch"] == 2
+    monkeypatch.setattr(bc, "bc_loss", real_loss)
+    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'ctrlc'}", "train.epochs=2", "train.resume=true"))
+    _assert_same_state(full, _weights(tmp_path / "ctrlc" / "checkpoints" / "last.pt"))
+
+
+def test_resume_with_wrong_model_kind_is_rejected(tiny_data, tmp_path):
+    bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "train.epochs=0", *TINY))
+    cfg = make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "model=dense", "train.resume=true",
+                   *TINY_DENSE)
+    with pytest.raises(CheckpointError, match=r"last.pt: checkpoint holds model_kind='expert', expected 'dense'"):
+        bc.train(cfg)
+    with pytest.raises(CheckpointError, match="checkpoint file not found"):
+        bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path / 'none'}", "train.resume=true", *TINY))
+
+
+def test_missing_dataset_and_mismatched_shapes(tiny_data, tmp_path):
+    with pytest.raises(DatasetError, match="does not exist"):
+        bc.train(make_cfg(f"data.path={tmp_path / 'nowhere'}", f"run_dir={tmp_path}", *TINY))
+    with pytest.raises(DatasetError, match=r"field 'agents' has shape \[8, 4, 7\], the model expects \[4, 4, 7\]"):
+        bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "+model.num_agents=4", *TINY))
+
+
+@pytest.mark.parametrize("override, message", [
+    ("optim.lr=0", r"optim.lr=0, expected a number > 0"),
+    ("optim.lr=-1e-3", r"optim.lr=-0.001, expected a number > 0"),
+    ("train.batch_size=0", r"train.batch_size=0, expected an integer >= 1"),
+    ("train.epochs=-1", r"train.epochs=-1, expected an integer >= 0"),
+    ("loss.gamma=1.5", r"loss.gamma=1.5, expected a discount in \[0, 1\]"),
+    ("data.val_fraction=0", r"data.val_fraction=0, expected a share in \(0, 1\)"),
+    ("model.top_k=9", r"ModelConfig.top_k=9: expected <= num_experts=8"),
+])
+def test_invalid_config_values_fail_early(override, message, tmp_path):
+    # data.path does not exist: the config error must come first
+    with pytest.raises(ValueError, match=message):
+        bc.train(make_cfg(f"data.path={tmp_path / 'nowhere'}", f"run_dir={tmp_path}", override, *TINY))
+
+
+def test_default_dataset_and_dagger(tmp_path):
+    """No data.path: the default demo set is collected; then one DAgger round is aggregated."""
+    cfg = make_cfg(f"run_dir={tmp_path / 'run'}", f"data.default.out={tmp_path / 'demo'}",
+                   "data.default.scenarios=[highway]", "data.default.episodes=2", "train.epochs=1",
+                   "dagger.rounds=1", "dagger.episodes=1", "dagger.epochs=1", "dagger.max_steps=4", *TINY)
+    bc.train(cfg)
+    assert (tmp_path / "demo" / "manifest.json").is_file()
+    part = torch.load(tmp_path / "run" / "dagger" / "round_0.pt", weights_only=False)
+    assert 1 <= part.batch_size[0] <= 4
+    assert part["action"].dtype == torch.int64
+    meta = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")[1]
+    assert meta["counters"]["epoch"] == 2 and meta["counters"]["dagger_round"] == 1
+
+
+def test_cli_multirun_gives_each_job_its_own_run_dir(tiny_data, tmp_path):
+    cmd = [sys.executable, str(ROOT / "trainers" / "bc.py"), "-m", f"data.path={tiny_data}",
+           f"run_dir={tmp_path / 'sweep'}", "train.epochs=1", "model.top_k=1,2", *TINY,
+           f"hydra.sweep.dir={tmp_path / 'hydra'}"]
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for job, top_k in ((0, 1), (1, 2)):
+        meta = load_checkpoint(tmp_path / "sweep" / str(job) / "checkpoints" / "last.pt")[1]
+        assert meta["model_cfg"]["top_k"] == top_k
+    bad = subprocess.run([sys.executable, str(ROOT / "trainers" / "bc.py"), f"data.path={tiny_data}",
+                          f"run_dir={tmp_path / 'bad'}", "optim.lr=0"], cwd=ROOT, capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert bad.returncode == 2 and "optim.lr=0, expected a number > 0" in bad.stderr

@@ -1,0 +1,251 @@
+"""Behaviour cloning of Expert-ADS / DenseADS on logged trajectories.
+
+    python trainers/bc.py data.path=DIR model=expert|dense run_dir=RUN_DIR train.epochs=E
+    python trainers/bc.py                                   # collects the default demo dataset first
+    python trainers/bc.py -m model.top_k=2,4,8              # ablation sweep, one run dir per job
+    python trainers/bc.py run_dir=RUN_DIR train.epochs=2E train.resume=true   # continue a run
+    python trainers/bc.py dagger.rounds=2                   # DAgger after the BC epochs
+
+Loss: action cross-entropy + waypoint L2 + alpha_4 switch loss (+ optional value warm start).
+Every epoch: validation on held-out episodes (open-loop L2 / collision at 1/2/3 s, action accuracy,
+per-expert load, routing entropy), `RUN_DIR/checkpoints/last.pt`, and `best.pt` by validation loss.
+`train.epochs` is the total number of epochs of the run: a resume continues up to it. Ctrl-C stops
+after the current step and writes `last.pt`, from which a resume continues exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import sys
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+if __package__ in (None, ""):  # `python trainers/bc.py` from the repository root
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from policies import make_actor_critic_from_config, model_of, obs_shapes_of_config, policy_meta  # noqa: E402
+from policies.models import model_config  # noqa: E402
+from trainers.bc_utils import (  # noqa: E402
+    BCData,
+    Timer,
+    bc_loss,
+    dagger_rollouts,
+    epoch_batches,
+    make_bc_data,
+    make_logger,
+    validate_bc_config,
+)
+from trainers.checkpoint import CheckpointError, get_rng_state, load_checkpoint, save_checkpoint, set_rng_state  # noqa: E402
+from trainers.open_loop import OpenLoopMetrics  # noqa: E402
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def resolve_run_dir(cfg: DictConfig) -> Path:
+    """cfg.run_dir; in a Hydra multirun with a run_dir given on the command line, RUN_DIR/<job number>."""
+    run_dir = Path(str(cfg.run_dir))
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        hc = HydraConfig.get()
+        if hc.mode == RunMode.MULTIRUN and Path(hc.runtime.output_dir).resolve() != run_dir.resolve():
+            run_dir = run_dir / str(hc.job.num)
+    except ValueError:  # no Hydra context (tests call train() directly)
+        pass
+    return run_dir
+
+
+@torch.no_grad()
+def evaluate(actor, val, batch_size: int, weights) -> dict[str, float]:
+    """Validation loss and open-loop metrics on the held-out episodes (eval mode: no router noise)."""
+    model = model_of(actor)
+    was_training = model.training
+    model.eval()
+    metrics = OpenLoopMetrics()
+    sums, n = {}, 0
+    for start in range(0, val.batch_size[0], batch_size):
+        batch = val[start : start + batch_size]
+        out = actor[0](batch.clone())  # the model outputs; no action sampling needed
+        _, parts = bc_loss(out, batch, weights)
+        b = batch.batch_size[0]
+        for k, v in parts.items():
+            sums[k] = sums.get(k, 0.0) + float(v) * b
+        n += b
+        metrics.update(out, batch["action"], batch["future_ego"], batch["future_ego_mask"], batch["future_agents"],
+                       batch["future_agents_mask"])
+    model.train(was_training)
+    return {**{k: v / max(n, 1) for k, v in sums.items()}, **metrics.compute()}
+
+
+def train(cfg: DictConfig) -> dict:
+    """The whole BC run; returns the last validation metrics (and `interrupted`)."""
+    validate_bc_config(cfg)
+    run_dir = resolve_run_dir(cfg)
+    ckpt_dir = run_dir / "checkpoints"
+    if cfg.train.num_threads:
+        torch.set_num_threads(int(cfg.train.num_threads))
+    mcfg = model_config(cfg.model)  # observation sizes default to docs/CONTRACTS.md
+    obs_shapes = obs_shapes_of_config(mcfg)
+    resume_from = None
+    if cfg.train.resume:  # check the checkpoint before loading any data
+        resume_from = load_checkpoint(ckpt_dir / "last.pt", model_kind=mcfg.kind, kind="bc")
+        if resume_from[1]["model_cfg"] != mcfg.to_dict():
+            diff = sorted(k for k, v in mcfg.to_dict().items() if resume_from[1]["model_cfg"].get(k) != v)
+            raise CheckpointError(f"{ckpt_dir / 'last.pt'}: model_cfg differs from the config in {diff}")
+
+    train_data, val, manifest = make_bc_data(cfg, obs_shapes)
+    seed_everything(int(cfg.seed))
+    actor, _critic = make_actor_critic_from_config(mcfg.to_dict(), obs_shapes)
+    model = model_of(actor)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay))
+    weights = {k: float(v) for k, v in cfg.loss.items() if k != "gamma"}
+    counters = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "dagger_round": 0, "best_val_loss": math.inf}
+    dagger_dir = run_dir / "dagger"
+
+    if resume_from is not None:
+        tensors, meta = resume_from
+        model.load_state_dict(tensors["model"])
+        optimizer.load_state_dict(tensors["optimizer"])
+        counters.update(meta["counters"])
+        for r in range(int(counters["dagger_round"])):  # the aggregate as it was
+            train_data.add(torch.load(dagger_dir / f"round_{r}.pt", weights_only=False))
+        set_rng_state(tensors["rng"])
+        print(f"[bc] resumed {ckpt_dir / 'last.pt'} at epoch {counters['epoch']} step {counters['step_in_epoch']}")
+
+    logger = make_logger(cfg, run_dir)
+    config_plain = OmegaConf.to_container(cfg, resolve=True)
+    config_plain["run_dir"] = str(run_dir)
+
+    def save(name: str, rng_state, interrupted: bool = False) -> None:
+        meta = policy_meta(actor, kind="bc", config=config_plain,
+                           counters={**counters, "interrupted": interrupted,
+                                     "best_val_loss": float(counters["best_val_loss"])})
+        meta["dataset"] = {k: manifest.get(k) for k in ("episodes", "transitions", "demonstrator")}
+        tensors = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "rng": rng_state}
+        save_checkpoint(ckpt_dir / name, tensors, meta)
+
+    bc_epochs, rounds = int(cfg.train.epochs), int(cfg.dagger.rounds)
+    total_epochs = bc_epochs + rounds * int(cfg.dagger.epochs)
+    timer = Timer()
+    val_metrics: dict = {}
+    rng_before_step = get_rng_state()
+    model.train()
+    try:
+        while counters["epoch"] < total_epochs:
+            epoch = int(counters["epoch"])
+            # DAgger round r runs before the first epoch that trains on its aggregate.
+            r = int(counters["dagger_round"])
+            if r < rounds and epoch >= bc_epochs + r * int(cfg.dagger.epochs) and counters["step_in_epoch"] == 0:
+                with timer.section("dagger"):
+                    part, stats = dagger_rollouts(actor, list(cfg.dagger.scenarios), int(cfg.dagger.episodes),
+                                                  int(cfg.dagger.seed) + 100_000 * r, int(cfg.dagger.max_steps),
+                                                  float(cfg.loss.gamma), first_episode_id=10_000_000 * (r + 1))
+                dagger_dir.mkdir(parents=True, exist_ok=True)
+                torch.save(part, dagger_dir / f"round_{r}.pt")
+                train_data.add(part)
+                counters["dagger_round"] = r + 1
+                print(f"[bc] DAgger round {r}: {stats['transitions']} labelled states, learner collision rate "
+                      f"{stats['collision_rate']:.1%}, agreement with the demonstrator {stats['expert_agreement']:.1%}")
+                if logger is not None:
+                    for k, v in stats.items():
+                        logger.log_scalar(f"dagger/{k}", float(v), step=r)
+
+            batches = epoch_batches(len(train_data), int(cfg.train.batch_size), int(cfg.seed), epoch)
+            sums, seen = {}, 0
+            bar = tqdm(total=len(batches), initial=int(counters["step_in_epoch"]), desc=f"epoch {epoch + 1}/{total_epochs}",
+                       disable=not cfg.train.progress, leave=False)
+            for idx in batches[int(counters["step_in_epoch"]):]:
+                rng_before_step = get_rng_state()
+                with timer.section("data"):
+                    batch = train_data[idx]
+                with timer.section("train"):
+                    out = actor[0](batch.clone())  # model outputs (logits, waypoints, value, routing)
+                    loss, parts = bc_loss(out, batch, weights)
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    if cfg.train.grad_clip > 0:
+                        parts["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(), float(cfg.train.grad_clip))
+                    optimizer.step()
+                counters["step_in_epoch"] += 1
+                counters["global_step"] += 1
+                rng_before_step = get_rng_state()
+                b = idx.numel()
+                for k, v in parts.items():
+                    sums[k] = sums.get(k, 0.0) + float(v) * b
+                if "expert_mask" in out.keys():
+                    load = out["expert_mask"].detach().float().sum(0)
+                    sums["_load"] = sums.get("_load", 0) + load
+                    sums["routing_entropy"] = sums.get("routing_entropy", 0.0) + float(out["routing_entropy"].sum())
+                seen += b
+                bar.update()
+                bar.set_postfix(loss=f"{float(parts['loss']):.3f}", ce=f"{float(parts['ce']):.3f}")
+            bar.close()
+
+            with timer.section("validation"):
+                val_metrics = evaluate(actor, val, max(256, int(cfg.train.batch_size)), weights)
+            counters["epoch"] = epoch + 1
+            counters["step_in_epoch"] = 0
+            improved = val_metrics["loss"] < counters["best_val_loss"]
+            if improved:
+                counters["best_val_loss"] = float(val_metrics["loss"])
+            with timer.section("checkpoint"):
+                save("last.pt", rng_before_step)
+                if improved:
+                    save("best.pt", rng_before_step)
+            if logger is not None:
+                step = int(counters["epoch"])
+                if seen:
+                    load = sums.pop("_load", None)
+                    for k, v in sums.items():
+                        logger.log_scalar(f"train/{k}", v / seen, step=step)
+                    if load is not None:
+                        for i, v in enumerate((load / seen).tolist()):
+                            logger.log_scalar(f"train/expert_load_{i}", v, step=step)
+                for k, v in val_metrics.items():
+                    logger.log_scalar(f"val/{k}", float(v), step=step)
+                for k, v in timer.pop().items():
+                    logger.log_scalar(f"time/{k}", v, step=step)
+            print(f"[bc] epoch {counters['epoch']}/{total_epochs}: val loss {val_metrics['loss']:.4f} "
+                  f"acc {val_metrics['action_accuracy']:.3f} L2 {val_metrics.get('l2_mean', float('nan')):.2f} m "
+                  f"coll@3s {val_metrics.get('collision_3s', float('nan')):.3f}" + (" (best)" if improved else ""))
+    except KeyboardInterrupt:
+        # The model and optimiser hold the state after `step_in_epoch` completed steps, and
+        # rng_before_step the RNG state at the start of the next one, so a resume is exact.
+        save("last.pt", rng_before_step, interrupted=True)
+        print(f"[bc] interrupted: wrote {ckpt_dir / 'last.pt'} (epoch {counters['epoch']}, "
+              f"step {counters['step_in_epoch']}); continue with train.resume=true")
+        return {**val_metrics, "interrupted": True}
+    finally:
+        if logger is not None and hasattr(logger, "experiment") and hasattr(logger.experiment, "files"):
+            for f in logger.experiment.files.values():
+                f.close()
+    if total_epochs == 0 or not val_metrics:  # nothing left to train: report the current model
+        val_metrics = evaluate(actor, val, max(256, int(cfg.train.batch_size)), weights)
+        if not (ckpt_dir / "last.pt").exists():
+            save("last.pt", get_rng_state())
+    return {**val_metrics, "interrupted": False}
+
+
+@hydra.main(config_path="../configs", config_name="bc", version_base=None)
+def main(cfg: DictConfig) -> float:
+    try:
+        result = train(cfg)
+    except (ValueError, FileNotFoundError) as err:  # CheckpointError, DatasetError, config errors
+        print(f"bc.py: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    return float(result.get("loss", float("nan")))  # Hydra sweepers read the return value
+
+
+if __name__ == "__main__":
+    main()
