@@ -25,8 +25,10 @@ from envs.scenarios import SCENARIOS
 
 
 def _time_overhead(name: str, steps: int, warmup: int, seed: int) -> dict[str, float]:
+    # Same traffic in both: make_env(seed) resets once with the seed, and ours.reset() below once more without.
     raw = make_raw_env(name)
     raw.reset(seed=seed)
+    raw.reset()
     ours = make_env(name, seed=seed)
     wrapper = ours.base_env._env
     builder = wrapper.builder
