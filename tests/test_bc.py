@@ -21,7 +21,7 @@ from trainers.open_loop import OpenLoopMetrics, planned_collisions
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["model.d_model=16", "model.heads=2", "model.tau=8", "model.planner_hidden=32", "model.bev_hidden=4",
         "train.progress=false", "logger.backend=csv", "train.num_threads=1"]
-TINY_DENSE = ["model.d_model=16", "model.heads=2", "+model.tau=8", "model.planner_hidden=32", "model.bev_hidden=4",
+TINY_DENSE = ["model.d_model=16", "model.heads=2", "model.tau=8", "model.planner_hidden=32", "model.bev_hidden=4",
               "train.progress=false", "train.num_threads=1"]
 
 

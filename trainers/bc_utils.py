@@ -7,7 +7,6 @@
 - `epoch_batches`: the data order of an epoch, a pure function of (seed, epoch), so a resumed run
   visits the same batches as an uninterrupted one.
 - `dagger_rollouts`: learner roll-outs labelled by the demonstrator (`expert_action`).
-- `closed_loop_collision_rate`: small closed-loop check with `envs.make_env` + `env.rollout`.
 """
 
 from __future__ import annotations
@@ -34,7 +33,6 @@ __all__ = [
     "epoch_batches",
     "bc_loss",
     "dagger_rollouts",
-    "closed_loop_collision_rate",
     "make_logger",
 ]
 
@@ -119,6 +117,12 @@ def validate_bc_config(cfg) -> None:
             bad("data.default.workers", "an integer >= 1")
     if cfg.logger.backend not in ("csv", "tensorboard", "none"):
         bad("logger.backend", "'csv', 'tensorboard' or 'none'")
+    if cfg.logger.backend == "tensorboard":
+        import importlib.util
+
+        if importlib.util.find_spec("tensorboard") is None:
+            bad("logger.backend", "'csv' or 'none' here: the tensorboard package is not installed "
+                "(pip install tensorboard)")
     from policies.models import model_config
 
     model_config(cfg.model)  # ModelConfig validation: names the field and the expectation
@@ -322,35 +326,6 @@ def dagger_rollouts(actor, scenarios: Iterable[str], episodes: int, seed: int, m
     n_eps = max(1, len(views))
     return torch.cat(views), {"episodes": len(views), "transitions": steps, "collision_rate": crashes / n_eps,
                               "expert_agreement": agree / max(1, steps)}
-
-
-def closed_loop_collision_rate(policy, scenario: str, episodes: int, seed: int, max_steps: int = 100,
-                               demonstrator: bool = False) -> dict[str, float]:
-    """Closed-loop check: share of episodes that end in a crash, mean return and speed.
-
-    `demonstrator=True` drives with the env's `expert_action` (same seeds, same harness).
-    """
-    from envs import make_env
-
-    crashes, returns, speeds, lengths = 0, [], [], []
-    for e in range(episodes):
-        env = make_env(scenario, seed=int(seed) + e, expert_labels=demonstrator)
-        try:
-            if demonstrator:
-                def act(td):
-                    return td.set("action", td["expert_action"].reshape(td.batch_size).long())
-
-                roll = _episode_rollout(env, act, max_steps)
-            else:
-                roll = _episode_rollout(env, policy, max_steps)
-        finally:
-            env.close()
-        crashes += int(roll["next", "crashed"].any())
-        returns.append(float(roll["next", "env_reward"].sum()))
-        speeds.append(float(roll["next", "speed"].mean()))
-        lengths.append(roll.batch_size[0])
-    return {"episodes": episodes, "collision_rate": crashes / episodes, "mean_return": sum(returns) / episodes,
-            "mean_speed": sum(speeds) / episodes, "mean_length": sum(lengths) / episodes}
 
 
 # ---------------------------------------------------------------------------------------------
