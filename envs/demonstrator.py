@@ -71,6 +71,8 @@ class DriverParams:
     oncoming_horizon: float = 0.0  # [s] extra check horizon against oncoming traffic (two-way)
     crossing_horizon: float = 0.0  # [s] extra check horizon against crossing traffic (junctions)
     exit_lane_bias: float = 0.0  # [m/s2] MOBIL bias toward the exit lane (exit)
+    lateral: bool = True  # propose lane changes at all (off in the roundabout: stay in the entry lane)
+    sibling_lanes: bool = False  # also predict others on the other lanes of their segment (roundabout)
     look_range: float = 120.0  # [m] vehicles farther than this are ignored
     return_gap: float = 8.0  # [m] two-way: distance ahead of a passed vehicle before pulling back in
     lane_change_time: float = 1.5  # [s] two-way: time to move back into our lane
@@ -87,7 +89,8 @@ SCENARIO_PARAMS: dict[str, DriverParams] = {
     "merge": DriverParams(),
     "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0),
     "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5),
-    "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5),
+    "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5,
+                               sibling_lanes=True),
     "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
 }
 
@@ -96,7 +99,7 @@ def _wrap(angle: float | np.ndarray) -> Any:
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
-def _extend_route(network: Any, route: list, lane_index: Any, length: float) -> list:
+def _extend_route(network: Any, route: list, lane_index: Any, length: float, pref_id: int | None = None) -> list:
     """Append lanes after the end of `route` until it is `length` metres long from its start.
 
     Where the network branches, the branch with the smallest heading change is taken (vehicles
@@ -104,10 +107,12 @@ def _extend_route(network: Any, route: list, lane_index: Any, length: float) -> 
     """
     # Resolve unknown lane ids (None) to the current id where that lane exists (highway-env's
     # position_heading_along_route only checks this on the first segment).
+    # `pref_id` replaces the current id on the segments after the current one (a hypothesis).
     resolved = []
-    for _from, _to, _id in route:
+    for k, (_from, _to, _id) in enumerate(route):
         n_lanes = len(network.graph[_from][_to])
-        _id = lane_index[2] if _id is None else _id
+        if _id is None or (k > 0 and pref_id is not None):
+            _id = lane_index[2] if (pref_id is None or k == 0) else pref_id
         resolved.append((_from, _to, int(min(_id, n_lanes - 1))))
     route = resolved
     total = sum(network.get_lane(r).length for r in route)
@@ -115,14 +120,14 @@ def _extend_route(network: Any, route: list, lane_index: Any, length: float) -> 
         if total >= length:
             break
         _from, _to, _id = route[-1]
-        _id = 0 if _id is None else _id
+        want = _id if pref_id is None else pref_id
         nexts = network.graph.get(_to, {})
         if not nexts:
             break
         end_heading = network.get_lane((_from, _to, _id)).heading_at(network.get_lane((_from, _to, _id)).length)
         best = None
         for nxt, lanes in nexts.items():
-            nid = _id if _id < len(lanes) else len(lanes) - 1
+            nid = min(want, len(lanes) - 1)
             if nxt == _from and len(nexts) > 1:
                 continue
             turn = abs(_wrap(lanes[nid].heading_at(0.0) - end_heading))
@@ -205,7 +210,7 @@ class RuleDemonstrator:
         acc_here, front_here, rear_here = self._lane_acc(env, ego, lane_idx, v_max)
 
         lateral: list[tuple[float, int]] = []
-        if self.scenario.lane_changes:
+        if self.scenario.lane_changes and p.lateral:
             for action, delta in ((LANE_LEFT, -1), (LANE_RIGHT, +1)):
                 if action not in avail or ego.lane_index != ego.target_lane_index:
                     continue
@@ -236,7 +241,7 @@ class RuleDemonstrator:
             longitudinal = [SLOWER, IDLE, FASTER]
         else:
             longitudinal = [IDLE, SLOWER, FASTER]
-        order = [a for _, a in lateral] + longitudinal + [LANE_RIGHT, LANE_LEFT]
+        order = [a for _, a in lateral] + longitudinal + ([LANE_RIGHT, LANE_LEFT] if p.lateral else [])
         self._committed = False
         if self.scenario.name == "two-way":
             if lane_idx[2] == 0 or ego.lane_index[2] == 0:
@@ -333,6 +338,13 @@ class RuleDemonstrator:
             if np.linalg.norm(v.position - ego.position) > self.params.look_range:
                 continue
             out.append((v, self._extrapolate(road, v, times)))
+            if self.params.sibling_lanes and getattr(v, "lane_index", None) is not None:
+                # Roundabout: a vehicle entering or driving on the ring may take either ring lane
+                # on the segments ahead (it swaps lanes to reach its exit): predict each choice.
+                n_max = max(len(lanes) for to in road.network.graph.values() for lanes in to.values())
+                for pref in range(n_max):
+                    if pref != v.lane_index[2]:
+                        out.append((v, self._extrapolate(road, v, times, pref_id=pref)))
         for obj in getattr(road, "objects", []):
             if np.linalg.norm(obj.position - ego.position) > self.params.look_range:
                 continue
@@ -341,7 +353,7 @@ class RuleDemonstrator:
         return out
 
     @staticmethod
-    def _extrapolate(road: Any, v: Any, times: np.ndarray) -> np.ndarray:
+    def _extrapolate(road: Any, v: Any, times: np.ndarray, pref_id: int | None = None) -> np.ndarray:
         acc = float(v.action.get("acceleration", 0.0)) if isinstance(getattr(v, "action", None), dict) else 0.0
         acc = max(acc, -6.0) if acc < 0 else 0.0  # braking persists; acceleration is not assumed
         speed = max(v.speed, 0.0)
@@ -355,7 +367,9 @@ class RuleDemonstrator:
             route = list(getattr(v, "route", None) or [lane_index])
             if route[0][:2] != lane_index[:2]:
                 route = [lane_index] + route
-            route = _extend_route(road.network, route, lane_index, s0 + float(ds[-1]) + 1.0)
+            else:
+                route[0] = lane_index
+            route = _extend_route(road.network, route, lane_index, s0 + float(ds[-1]) + 1.0, pref_id=pref_id)
             # Lateral offset decays toward the lane centre, as the lane-keeping controller does.
             target = getattr(v, "target_lane_index", lane_index)
             out = np.empty((len(times), 3))
@@ -450,7 +464,7 @@ class RuleDemonstrator:
         # The candidate is safe if some continuation keeps it safe: hold, slow down, or (where
         # lane changes exist) move over one lane and hold, e.g. to complete an overtake.
         plans = [[action] + [cont] * (n_actions - 1) for cont in (IDLE, SLOWER)]
-        if self.scenario.lane_changes and n_actions > 1:
+        if self.scenario.lane_changes and self.params.lateral and n_actions > 1:
             # Swerving into the oncoming lane (two-way) is no escape.
             sides = (LANE_RIGHT,) if self.scenario.name == "two-way" else (LANE_RIGHT, LANE_LEFT)
             for side in sides:

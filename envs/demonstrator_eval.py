@@ -71,6 +71,9 @@ def run_episode(env: Any, demo: Any, seed: int, lead_brake: bool) -> dict[str, f
             brake.reset(u)
             brake.step = brake.before_step
     total, speeds, crashed, steps = 0.0, [], False, 0
+    goal = get_scenario(demo.scenario.name).goal_kind
+    last_leg = list(u.vehicle.route)[-1] if getattr(u.vehicle, "route", None) else None
+    reached = False
     done = False
     while not done:
         if brake is not None:
@@ -81,9 +84,24 @@ def run_episode(env: Any, demo: Any, seed: int, lead_brake: bool) -> dict[str, f
         total += float(r)
         speeds.append(float(u.vehicle.speed))
         crashed = crashed or bool(u.vehicle.crashed)
+        reached = reached or _goal_reached(u, goal, info, last_leg)
         steps += 1
         done = term or trunc
-    return {"return": total, "speed": float(np.mean(speeds)), "crashed": float(crashed), "steps": steps}
+    success = (not crashed) and (reached or goal == "duration")
+    return {"return": total, "speed": float(np.mean(speeds)), "crashed": float(crashed), "steps": steps,
+            "success": float(success)}
+
+
+def _goal_reached(u: Any, goal: str, info: dict, last_leg: Any) -> bool:
+    """Exit taken (exit), destination reached (arrival); duration goals are survival only."""
+    if goal == "exit":
+        return bool(info.get("is_success", False))
+    if goal == "arrival":
+        if hasattr(u, "has_arrived"):
+            return bool(u.has_arrived(u.vehicle))
+        lane = u.vehicle.lane_index
+        return last_leg is not None and (lane[:2] == tuple(last_leg[:2]) or lane[0] == last_leg[1])
+    return False
 
 
 def evaluate(name: str, kind: str, episodes: int, seed: int) -> dict[str, float]:
@@ -97,6 +115,7 @@ def evaluate(name: str, kind: str, episodes: int, seed: int) -> dict[str, float]
         "collision_rate": float(np.mean([r["crashed"] for r in rows])),
         "mean_speed": float(np.mean([r["speed"] for r in rows])),
         "mean_return": float(np.mean([r["return"] for r in rows])),
+        "success_rate": float(np.mean([r["success"] for r in rows])),
         "crashed_seeds": [seed + i for i, r in enumerate(rows) if r["crashed"]],
     }
 
@@ -110,8 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="also write the results here")
     args = ap.parse_args(argv)
     results = {}
-    print("| scenario | demonstrator | episodes | collision rate | mean speed [m/s] | mean return | s/episode |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| scenario | demonstrator | episodes | collision rate | success rate | mean speed [m/s] | mean return | s/episode |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for kind in args.kinds.split(","):
         for name in args.scenarios.split(","):
             t0 = time.perf_counter()
@@ -119,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
             res["seconds_per_episode"] = (time.perf_counter() - t0) / args.episodes
             results[f"{name}/{kind}"] = res
             print(
-                f"| {name} | {kind} | {res['episodes']} | {res['collision_rate']:.0%} | {res['mean_speed']:.1f} | "
+                f"| {name} | {kind} | {res['episodes']} | {res['collision_rate']:.0%} | {res['success_rate']:.0%} | {res['mean_speed']:.1f} | "
                 f"{res['mean_return']:.2f} | {res['seconds_per_episode']:.1f} |",
                 flush=True,
             )
