@@ -424,7 +424,15 @@ class ObservationBuilder:
         # Channel 3, drivable area: the cached stamps across each nearby lane sample (lanes are static, so every
         # frame drawn in the current ego frame has the same drivable area).
         if len(near):
-            row, col, inside = self._cells(frame.points(self.lanes.stamps[near].reshape(-1, 2)))
+            # only the samples whose stamps can reach the window (half a lane width + 1 m margin)
+            centre = frame.points(self.lanes.xy[near])
+            margin = 0.5 * self.lanes.widths[self.lanes.lane_of[near]] + 1.0
+            in_window = (
+                (centre[:, 0] >= c.bev_x_range[0] - margin) & (centre[:, 0] <= c.bev_x_range[1] + margin)
+                & (centre[:, 1] <= c.bev_y_range[0] + margin) & (centre[:, 1] >= c.bev_y_range[1] - margin)
+            )
+            stamps = self.lanes.stamps[near[in_window]].reshape(-1, 2)
+            row, col, inside = self._cells(frame.points(stamps))
             bev[:, 3, row[inside], col[inside]] = 1.0
         # Channels 0-2: footprints of the other vehicles and static obstacles of all frames, in one pass.
         states = np.concatenate([np.concatenate((f.states, f.obstacles)) for f in self.frames])  # [n, 5]
