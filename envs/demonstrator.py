@@ -231,11 +231,26 @@ class RuleDemonstrator:
                     new_rear_after - new_rear_before + old_rear_after - old_rear_before
                 )
                 gain += self._lane_bias(env, ego, side, delta)
-                if gain > p.mobil_gain:
+                if p.exit_lane_bias and delta > 0 and self._lanes_to_exit(env) > 0:
+                    # Route-driven MOBIL (as highway-env's IDM with a route): toward the exit the
+                    # acceleration advantage does not matter; the new follower's braking (above)
+                    # and the TTC check (in act) decide.
+                    lateral.append((math.inf, action))
+                elif gain > p.mobil_gain:
                     lateral.append((gain, action))
         lateral.sort(reverse=True)
 
-        if acc_here > p.faster_threshold:
+        if p.exit_lane_bias and self._lanes_to_exit(env) > 0:
+            # Heading for the exit through slower right lanes: hold the middle set speed (fast
+            # enough to reach the exit in time, slow enough to find gaps on the right).
+            middle = (len(ego.target_speeds) - 1) // 2
+            if ego.speed_index > middle:
+                longitudinal = [SLOWER, IDLE, FASTER]
+            elif ego.speed_index < middle and acc_here > p.faster_threshold:
+                longitudinal = [FASTER, IDLE, SLOWER]
+            else:
+                longitudinal = [IDLE, SLOWER, FASTER]
+        elif acc_here > p.faster_threshold:
             longitudinal = [FASTER, IDLE, SLOWER]
         elif acc_here < p.slower_threshold:
             longitudinal = [SLOWER, IDLE, FASTER]
@@ -315,6 +330,16 @@ class RuleDemonstrator:
             if t_meet < t_pass + margin:
                 return False
         return True
+
+    @staticmethod
+    def _lanes_to_exit(env: Any) -> int:
+        """Exit scenario: lane changes still needed to reach the exit lane (0 once on it or past it)."""
+        _from, _to, _id = env.vehicle.target_lane_index
+        if _from == "0":
+            return len(env.road.network.graph["1"]["2"]) - 1 - _id
+        if _from == "1":
+            return len(env.road.network.graph["1"]["2"]) - 1 - _id
+        return 0
 
     def _lane_bias(self, env: Any, ego: Any, side: Any, delta: int) -> float:
         p = self.params
