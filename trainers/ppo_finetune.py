@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -360,9 +361,17 @@ def train(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dic
             "checkpoint": str(ckpt_dir / "last.pt")}
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 @hydra.main(version_base=None, config_path=CONFIG_DIR, config_name="ppo_finetune")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(int(cfg.get("num_threads") or 1))
+    # Ctrl-C (and SIGTERM from a job scheduler, or SIGINT where a shell started us ignoring it)
+    # stop the loop the same way: a final last.pt, then exit.
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         summary = train(cfg)
     except (ConfigError, EnvironmentFailure, CheckpointError) as err:
