@@ -293,6 +293,7 @@ def _never_called(*args, **kwargs):
     ("optim.mini_batch_size=64", "optim.mini_batch_size=64"),
     ("env.scenarios=[nowhere]", "unknown scenario"),
     ("loss.clip_epsilon=0", "loss.clip_epsilon"),
+    ("env.scenarios=[highway,merge]", "collector.num_workers=1"),
 ])
 def test_invalid_config_rejected_before_any_env(tmp_path, override, message):
     from trainers.ppo_finetune import train

@@ -140,6 +140,14 @@ def validate_config(cfg, model_cfg: Mapping[str, Any] | None = None) -> None:
             problems.append("env.scenarios=[]: expected at least one scenario name")
         from envs.scenarios import get_scenario
 
+        workers = cfg.collector.get("num_workers")
+        if isinstance(workers, int) and 0 < workers < len(scenarios):
+            problems.append(
+                f"env.scenarios has {len(scenarios)} scenarios but collector.num_workers={workers}: each worker "
+                f"drives one scenario (worker i: scenarios[i % {len(scenarios)}]); expected num_workers >= "
+                f"{len(scenarios)}"
+            )
+
         for name in scenarios:
             try:
                 get_scenario(name)
