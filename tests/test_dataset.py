@@ -94,9 +94,12 @@ def test_agent_targets_synthetic(tmp_path):
     }, batch_size=[T])
     write_dataset(tmp_path / "syn", [ep])
     d = load_dataset(tmp_path / "syn", val_fraction=0.0).train
-    # at t=0, the agent (id 7, slot 0) is at world x=12 at t=2, i.e. 12 m ahead of ego x=0
+    # at t=0, the agent (id 7, slot 0) is at world (12, 1) at t=2: 12 m ahead of the ego at the
+    # origin and, highway-env's world y pointing to the ego's right, 1 m to its right (ego y = -1)
     assert d["future_agents_mask"][0, 0].tolist() == [True, True, True]
-    torch.testing.assert_close(d["future_agents"][0, 0, 1], torch.tensor([12.0, 1.0]))
+    torch.testing.assert_close(d["future_agents"][0, 0, 1], torch.tensor([12.0, -1.0]))
+    torch.testing.assert_close(d["future_ego"][0], torch.tensor([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]]))
+    assert d["future_ego_mask"][2].tolist() == [True, True, False]
     assert not d["future_agents_mask"][0, 1].any()
 
 
