@@ -111,6 +111,17 @@ class ObservationConfig:
         }
 
 
+def _clamp(value: float, bound: float) -> float:
+    return min(max(value, -bound), bound)
+
+
+def _clip(x: np.ndarray, bound: float) -> np.ndarray:
+    """np.clip(x, -bound, bound) in place, without np.clip's dispatch overhead (x is a fresh array)."""
+    np.minimum(x, bound, out=x)
+    np.maximum(x, -bound, out=x)
+    return x
+
+
 def wrap_to_pi(angle: np.ndarray | float) -> np.ndarray | float:
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
@@ -238,6 +249,8 @@ class _Frame:
     obstacles: np.ndarray  # [O, 5] static objects, same layout as states
     obstacle_sizes: np.ndarray  # [O, 2]
     row_of: dict[int, int]
+    footprints: np.ndarray  # [N + O, F, 2] world points covering each vehicle's / obstacle's box (m)
+    footprint_velocity: np.ndarray  # [N + O, 2] world velocity of each footprint's owner (m/s)
 
 
 def _vehicle_states(objects: list[Any]) -> tuple[np.ndarray, np.ndarray]:
@@ -331,16 +344,23 @@ class ObservationBuilder:
         lateral = -float(ego.lane.local_coordinates(ego.position)[1])  # highway-env's r is positive to the right
         ego_features = np.array(
             [
-                np.clip(speed, -SPEED_CLIP, SPEED_CLIP),
-                np.clip(yaw_rate, -YAW_RATE_CLIP, YAW_RATE_CLIP),
-                np.clip(accel, -ACCEL_CLIP, ACCEL_CLIP),
-                np.clip(lateral, -LATERAL_OFFSET_CLIP, LATERAL_OFFSET_CLIP),
+                _clamp(speed, SPEED_CLIP),
+                _clamp(yaw_rate, YAW_RATE_CLIP),
+                _clamp(accel, ACCEL_CLIP),
+                _clamp(lateral, LATERAL_OFFSET_CLIP),
             ]
         )
         others = [v for v in env.road.vehicles if v is not ego]
         states, sizes = _vehicle_states(others)
         ids = np.array([self._vehicle_id(v) for v in others], dtype=np.int64)
         obstacles, obstacle_sizes = _vehicle_states([o for o in env.road.objects if getattr(o, "solid", True)])
+        boxes = np.concatenate((states, obstacles)) if len(obstacles) else states
+        box_sizes = np.concatenate((sizes, obstacle_sizes)) if len(obstacles) else sizes
+        local = self._FOOT_U[None, :, :] * box_sizes[:, None, :]  # [n, F, 2] vehicle frame (m)
+        ch, sh = np.cos(boxes[:, 2])[:, None], np.sin(boxes[:, 2])[:, None]
+        footprints = np.empty(local.shape)
+        footprints[..., 0] = boxes[:, 0:1] + local[..., 0] * ch - local[..., 1] * sh
+        footprints[..., 1] = boxes[:, 1:2] + local[..., 0] * sh + local[..., 1] * ch
         return _Frame(
             ego=ego_state,
             ego_features=ego_features,
@@ -350,6 +370,8 @@ class ObservationBuilder:
             obstacles=obstacles,
             obstacle_sizes=obstacle_sizes,
             row_of={int(i): r for r, i in enumerate(ids)},
+            footprints=footprints,
+            footprint_velocity=boxes[:, 3:5],
         )
 
     # ------------------------------------------------------------------ the observation
@@ -404,23 +426,24 @@ class ObservationBuilder:
         slot, t, st = sorter[pos[hit]], t_of[hit], states[hit]
         rel = frame.headings(st[:, 2])
         agents[slot, t, 0] = 1.0
-        agents[slot, t, 1:3] = np.clip(frame.points(st[:, :2]), -POSITION_CLIP, POSITION_CLIP)
-        agents[slot, t, 3:5] = np.clip(frame.vectors(st[:, 3:5]), -VELOCITY_CLIP, VELOCITY_CLIP)
+        agents[slot, t, 1:3] = _clip(frame.points(st[:, :2]), POSITION_CLIP)
+        agents[slot, t, 3:5] = _clip(frame.vectors(st[:, 3:5]), VELOCITY_CLIP)
         agents[slot, t, 5] = np.cos(rel)
         agents[slot, t, 6] = np.sin(rel)
         return agents, agents_world, agent_ids
 
-    def _cells(self, ego_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Ego-frame points [n, 2] -> (row, col, inside) of the BEV grid."""
+    def _cells(self, ego_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ego-frame points [n, 2] -> (flat cell index row * W + col, inside) of the BEV grid."""
         c = self.config
-        row = np.floor((ego_xy[:, 0] - c.bev_x_range[0]) / self.cell_x).astype(np.int64)
-        col = np.floor((c.bev_y_range[0] - ego_xy[:, 1]) / self.cell_y).astype(np.int64)
+        row = np.floor((ego_xy[:, 0] - c.bev_x_range[0]) * (1.0 / self.cell_x)).astype(np.int64)
+        col = np.floor((c.bev_y_range[0] - ego_xy[:, 1]) * (1.0 / self.cell_y)).astype(np.int64)
         inside = (row >= 0) & (row < c.bev_rows) & (col >= 0) & (col < c.bev_cols)
-        return row, col, inside
+        return row * c.bev_cols + col, inside
 
     def _bev(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
         c = self.config
-        bev = np.zeros((c.history, BEV_CHANNELS, c.bev_rows, c.bev_cols), dtype=np.float32)
+        T, H, W = c.history, c.bev_rows, c.bev_cols
+        bev = np.zeros((T, BEV_CHANNELS, H, W), dtype=np.float32)
         # Channel 3, drivable area: the cached stamps across each nearby lane sample (lanes are static, so every
         # frame drawn in the current ego frame has the same drivable area).
         if len(near):
@@ -431,34 +454,26 @@ class ObservationBuilder:
                 (centre[:, 0] >= c.bev_x_range[0] - margin) & (centre[:, 0] <= c.bev_x_range[1] + margin)
                 & (centre[:, 1] <= c.bev_y_range[0] + margin) & (centre[:, 1] >= c.bev_y_range[1] - margin)
             )
-            stamps = self.lanes.stamps[near[in_window]].reshape(-1, 2)
-            row, col, inside = self._cells(frame.points(stamps))
-            bev[:, 3, row[inside], col[inside]] = 1.0
-        # Channels 0-2: footprints of the other vehicles and static obstacles of all frames, in one pass.
-        states = np.concatenate([np.concatenate((f.states, f.obstacles)) for f in self.frames])  # [n, 5]
-        if not len(states):
+            cell, inside = self._cells(frame.points(self.lanes.stamps[near[in_window]].reshape(-1, 2)))
+            drivable = np.zeros(H * W, dtype=np.float32)
+            drivable[cell[inside]] = 1.0
+            bev[:, 3] = drivable.reshape(H, W)
+        # Channels 0-2: footprints (cached per frame in world coordinates) of all frames, in one pass.
+        counts = [len(f.footprints) for f in self.frames]
+        if not sum(counts):
             return bev
-        sizes = np.concatenate([np.concatenate((f.sizes, f.obstacle_sizes)) for f in self.frames])
-        t_of = np.repeat(np.arange(c.history), [len(f.states) + len(f.obstacles) for f in self.frames])
-        d = states[:, :2] - frame.origin
-        keep = (d * d).sum(-1) <= (c.map_radius + 10.0) ** 2
-        if not keep.any():
-            return bev
-        states, sizes, t_of = states[keep], sizes[keep], t_of[keep]
-        local = self._FOOT_U[None, :, :] * sizes[:, None, :]  # [n, F, 2] vehicle frame (m)
-        ch, sh = np.cos(states[:, 2])[:, None], np.sin(states[:, 2])[:, None]
-        wx = states[:, 0:1] + local[..., 0] * ch - local[..., 1] * sh
-        wy = states[:, 1:2] + local[..., 0] * sh + local[..., 1] * ch
-        pts = frame.points(np.stack((wx, wy), -1).reshape(-1, 2))
-        ego_v = self.frames[-1].ego[3:5]
-        rel_v = np.clip(frame.vectors(states[:, 3:5] - ego_v) / c.bev_velocity_scale, -1.0, 1.0)  # [n, 2]
-        n_foot = local.shape[1]
-        row, col, inside = self._cells(pts)
-        owner = np.repeat(np.arange(len(states)), n_foot)[inside]
-        row, col, t = row[inside], col[inside], t_of[owner]
-        bev[t, 0, row, col] = 1.0
-        bev[t, 1, row, col] = rel_v[owner, 0]
-        bev[t, 2, row, col] = rel_v[owner, 1]
+        world = np.concatenate([f.footprints for f in self.frames])  # [n, F, 2]
+        velocity = np.concatenate([f.footprint_velocity for f in self.frames])  # [n, 2]
+        t_of = np.repeat(np.arange(T), counts)
+        n_foot = world.shape[1]
+        cell, inside = self._cells(frame.points(world.reshape(-1, 2)))
+        rel_v = _clip(frame.vectors(velocity - self.frames[-1].ego[3:5]) * (1.0 / c.bev_velocity_scale), 1.0)
+        owner = np.repeat(np.arange(len(world)), n_foot)[inside]
+        flat = t_of[owner] * (BEV_CHANNELS * H * W) + cell[inside]  # channel 0 of frame t
+        out = bev.reshape(-1)
+        out[flat] = 1.0
+        out[flat + H * W] = rel_v[owner, 0]
+        out[flat + 2 * H * W] = rel_v[owner, 1]
         return bev
 
     def _map(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
@@ -478,7 +493,7 @@ class ObservationBuilder:
         valid = (s >= -1e-6) & (s <= lanes.lengths[lane][:, None] + 1e-6)
         n_samples = (lanes.offsets[lane + 1] - lanes.offsets[lane])[:, None]
         k = np.clip(np.rint(s / lanes.spacing).astype(np.int64), 0, n_samples - 1) + lanes.offsets[lane][:, None]
-        xy = np.clip(frame.points(lanes.xy[k]), -POSITION_CLIP, POSITION_CLIP)  # [m, P, 2]
+        xy = _clip(frame.points(lanes.xy[k]), POSITION_CLIP)  # [m, P, 2]
         rel = frame.headings(lanes.heading[k])
         v = valid.astype(np.float32)
         out[:m, :, 0] = v
@@ -548,5 +563,5 @@ class ObservationBuilder:
         if world:
             n = len(world)
             out[:n, 0] = 1.0
-            out[:n, 1:] = np.clip(frame.points(np.asarray(world, dtype=np.float64)), -POSITION_CLIP, POSITION_CLIP)
+            out[:n, 1:] = _clip(frame.points(np.asarray(world, dtype=np.float64)), POSITION_CLIP)
         return out
