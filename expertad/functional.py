@@ -82,20 +82,24 @@ def soft_top_k(scores: torch.Tensor, k: float, epsilon: float = 0.05, iters: int
         shift = epsilon * math.log(k / (d - k))
         lo = -s.amax(-1, keepdim=True) + shift  # [..., 1]  h(lo) <= 0
         hi = -s.amin(-1, keepdim=True) + shift  # [..., 1]  h(hi) >= 0
-        # start where the answer is exact for equal scores; Newton from there, bisection as guard
-        b = (-s.mean(-1, keepdim=True) + shift).clamp(lo, hi)
-        inv_eps, tol_k = 1.0 / epsilon, tol * k
+        # start where the answer is exact for equal scores; Newton from there, bisection as guard.
+        # Work in units of epsilon (s/ε, b/ε) to save an op per step.
+        s_e = s / epsilon
+        lo, hi = lo / epsilon, hi / epsilon
+        b = (-s_e.mean(-1, keepdim=True) + shift / epsilon).clamp(lo, hi)
+        tol_k = tol * k
         for _ in range(iters):
-            lam = ((s + b) * inv_eps).sigmoid_()
+            lam = (s_e + b).sigmoid_()
             h = lam.sum(-1, keepdim=True) - k
-            if bool((h.abs() <= tol_k).all()):
+            if torch.linalg.vector_norm(h, float("inf")).item() <= tol_k:
                 break
             below = h < 0  # h is increasing in b: the root lies above b
             lo = torch.where(below, b, lo)
             hi = torch.where(below, hi, b)
-            # Newton step b - h/h', h' = Σλ(1-λ)/ε; a NaN/inf step (h' = 0) fails the test below
-            newton = b - h * epsilon / (lam - lam * lam).sum(-1, keepdim=True)
+            # Newton step b - h/h', h' = Σλ(1-λ) (per unit b/ε); a NaN/inf step (h' = 0) fails the test
+            newton = b - h / (lam - lam.square()).sum(-1, keepdim=True)
             b = torch.where((newton > lo) & (newton < hi), newton, (lo + hi) * 0.5)
+        b = b * epsilon
         lam = torch.sigmoid((s + b) / epsilon)
         g = lam * (1.0 - lam) / epsilon  # [..., d]
         g_sum = g.sum(-1, keepdim=True).clamp_min(torch.finfo(s.dtype).tiny)

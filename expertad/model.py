@@ -15,7 +15,7 @@ import torch.nn as nn
 
 from .config import EXPERT_NAMES, ModelConfig
 from .modules import (BEVEncoder, CrossAttention, HeadPool, MixtureOfSparseExperts, PerceptionAdapter, PlannerHead,
-                      QueryTransformer, ValueHead, modality_token_features, modality_tokens, _ffn)
+                      ModalityTokenizer, QueryTransformer, ValueHead, modality_token_features, _ffn)
 
 __all__ = ["ExpertADS", "DenseADS", "build_model", "num_params", "OBS_KEYS", "ROUTING_KEYS"]
 
@@ -39,6 +39,7 @@ class _Base(nn.Module):
         self.head_pool = HeadPool(cfg)
         self.planner = PlannerHead(cfg, self.head_pool.out_features)
         self.value = ValueHead(cfg, self.head_pool.out_features)
+        self.tokenizer = ModalityTokenizer(cfg)
 
     # ------------------------------------------------------------------ input handling
     def _read(self, td) -> tuple[dict[str, torch.Tensor], torch.Size]:
@@ -77,12 +78,11 @@ class _Base(nn.Module):
 
     def _queries(self, obs, bev_track, bev_map) -> torch.Tensor:
         b = obs["agents"].shape[0]
-        agents = obs["agents"].flatten(2)  # [B, K, T·F]
-        agents = agents * agents.new_tensor(  # metres / m/s to O(1)
-            [1, 1 / 50, 1 / 50, 1 / 20, 1 / 20, 1, 1] + [1] * (self.cfg.agent_features - 7)).repeat(self.cfg.history)
-        lanes = obs["map"] * obs["map"].new_tensor([1, 1 / 50, 1 / 50, 1, 1] + [1] * (self.cfg.lane_features - 5))
+        tok = self.tokenizer
+        agents = (obs["agents"] * tok.a_scale).flatten(2)  # [B, K, T·F], metres and m/s to O(1)
+        lanes = (obs["map"] * tok.l_scale).flatten(2)  # [B, M, P·F]
         agent_q = self.tracking(agents, bev_track)  # [B, K, d]
-        map_q = self.mapping(lanes.flatten(2), bev_map)  # [B, M, d]
+        map_q = self.mapping(lanes, bev_map)  # [B, M, d]
         return torch.cat([agent_q, map_q, self.ego_embed.expand(b, -1, -1)], 1)  # F_ego [B, L, d]
 
     def _heads(self, feats, obs) -> dict[str, torch.Tensor]:
@@ -122,8 +122,7 @@ class ExpertADS(_Base):
         bev = self.bev_encoder(obs["bev"])  # [B, N, d]
         bev_track, bev_map = self.adapter(bev) if self.adapter is not None else (bev, bev)
         f_ego = self._queries(obs, bev_track, bev_map)  # [B, L, d]
-        tokens = modality_tokens(obs, bev)
-        f_motion, gate = self.mose(f_ego, tokens)  # [B, L, d]
+        f_motion, gate = self.mose(f_ego, self.tokenizer.lazy(obs, bev))  # [B, L, d]
         out = self._heads(f_ego + f_motion, obs)
         out.update(router_logits=gate.logits, router_probs=gate.probs, expert_mask=gate.mask,
                    expert_weights=gate.weights, routing_entropy=gate.stats["entropy"])
@@ -150,7 +149,7 @@ class DenseADS(_Base):
     def forward_tensors(self, obs):
         bev = self.bev_encoder(obs["bev"])
         f_ego = self._queries(obs, bev, bev)
-        tokens = modality_tokens(obs, bev)
+        tokens = self.tokenizer(obs, bev)
         context = torch.cat([self.embeds[n](tokens[n]) for n in EXPERT_NAMES], 1)  # [B, ΣLm, d]
         h = f_ego + self.attn(self.query_norm(f_ego), context)
         h = h + self.ffn(self.ffn_norm(h))

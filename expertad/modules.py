@@ -14,7 +14,7 @@ from .functional import GateOutput, noisy_top_k_gate, routing_stats, soft_top_k,
 
 __all__ = [
     "BEVEncoder", "PerceptionAdapter", "QueryTransformer", "CrossAttention", "SparseExpert",
-    "MixtureOfSparseExperts", "HeadPool", "PlannerHead", "ValueHead", "modality_tokens", "modality_token_features",
+    "MixtureOfSparseExperts", "HeadPool", "PlannerHead", "ValueHead", "ModalityTokenizer", "modality_token_features",
 ]
 
 
@@ -132,7 +132,7 @@ class QueryTransformer(nn.Module):
 
 
 # --------------------------------------------------------------------------------------------
-# Modality tokens of the eight experts (no weights: plain rearrangements of the observation)
+# Modality tokens of the eight experts (no learnt weights: fixed rearrangements of the observation)
 # --------------------------------------------------------------------------------------------
 def modality_token_features(cfg: ModelConfig) -> dict[str, int]:
     """Feature width of every expert's raw modality tokens."""
@@ -140,62 +140,118 @@ def modality_token_features(cfg: ModelConfig) -> dict[str, int]:
             "acceleration": 6, "reference_point": 6, "bev": cfg.d_model, "command": cfg.d_model + cfg.num_commands}
 
 
-def modality_tokens(obs: dict[str, torch.Tensor], bev_tokens: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Raw token sequences of every expert's modality, [B, L_m, F_m] each (lengths with defaults).
+class ModalityTokenizer(nn.Module):
+    """Raw token sequences of each expert's modality, [B, L_m, F_m] (lengths with the defaults):
 
-    tracking        K·T = 32 agent states [present, x/50, y/50, vx/20, vy/20, cos, sin, t]
-    mapping         M·P = 72 lane points  [valid, x/50, y/50, cos, sin, p]
-    velocity        T + K·T = 36 time steps, ego track first then each agent's:
-                    [is_ego, present, vx/20, vy/20, accel/5 (ego), t]
-    yaw             same layout: [is_ego, present, cos h, sin h, yaw rate (ego), t]
-    acceleration    same layout: [is_ego, present, Δvx/5, Δvy/5 (per step), accel/5 | lateral offset, t]
-    reference_point R + M·P = 77: route points then lane points [is_ref, valid, x/50, y/50, cos, sin]
+    tracking        K·T = 32 agent states [present, x/50, y/50, vx/20, vy/20, cos h, sin h, t]
+    mapping         M·P = 72 lane points  [valid, x/50, y/50, cos h, sin h, p]
+    velocity        T + K·T = 36 time steps, the ego track then each agent's track:
+                    [is_ego, present, speed/20 | vx/20, 0 | vy/20, accel/5 | 0, t]
+    yaw             same layout: [is_ego, present, cos h, sin h, yaw rate | 0, t]
+    acceleration    same layout: [is_ego, present, accel/5 | Δvx/5, speed/20 | Δvy/5, lateral offset | 0, t]
+                    (Δv = change of the agent's velocity over one policy step)
+    reference_point R + M·P = 77: route points then lane points [is_ref, valid, x/50, y/50, cos h, sin h]
     bev             H/4·W/4 = 64 BEV encoder tokens (before the Perception Adapter)
     command         the BEV tokens with the command one-hot appended (command-conditioned scene)
-    """
-    agents, lanes, ego = obs["agents"], obs["map"], obs["ego"]
-    b, k, t, _ = agents.shape
-    dev, dt = agents.device, agents.dtype
-    tfeat = torch.linspace(0.0, 1.0, t, device=dev, dtype=dt)  # [T]  t-3..t
-    a_scale = torch.ones(agents.shape[-1], device=dev, dtype=dt)
-    a_scale[1:3], a_scale[3:5] = 1 / 50, 1 / 20
-    a = agents * a_scale  # [B, K, T, Fa]
-    present = a[..., 0]
-    tracking = torch.cat([a, tfeat.expand(b, k, t)[..., None]], -1).flatten(1, 2)  # [B, K·T, Fa+1]
 
-    m, p = lanes.shape[1:3]
-    l_scale = torch.ones(lanes.shape[-1], device=dev, dtype=dt)
-    l_scale[1:3] = 1 / 50
-    ln = lanes * l_scale
-    pfeat = torch.linspace(0.0, 1.0, p, device=dev, dtype=dt).expand(b, m, p)[..., None]
-    mapping = torch.cat([ln, pfeat], -1).flatten(1, 2)  # [B, M·P, Fl+1]
+    Linear rearrangements are fixed matrices (buffers, not saved in checkpoints), so a modality
+    costs a few ops; :meth:`lazy` builds a modality only when its expert runs."""
 
-    one = torch.ones_like(ego[..., 0])  # [B, T]
-    speed, cos_h, sin_h, yaw_rate, accel, lat = (ego[..., i] for i in range(6))
-    a_zero = torch.zeros_like(present)  # [B, K, T]
-    tb, ta = tfeat.expand(b, t), tfeat.expand(b, k, t)
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        t, fa, fl, fe, fr = cfg.history, cfg.agent_features, cfg.lane_features, cfg.ego_features, cfg.ref_point_features
+        tfeat = torch.linspace(0.0, 1.0, t)  # t-3 .. t
+        a_scale = torch.ones(fa)
+        a_scale[1:3], a_scale[3:5] = 1 / 50, 1 / 20
+        l_scale = torch.ones(fl)
+        l_scale[1:3] = 1 / 50
+        self.register_buffer("a_scale", a_scale, persistent=False)
+        self.register_buffer("l_scale", l_scale, persistent=False)
+        self.register_buffer("t_agents", tfeat.view(1, 1, t, 1), persistent=False)
+        self.register_buffer("p_lanes", torch.linspace(0.0, 1.0, cfg.lane_points).view(1, 1, -1, 1), persistent=False)
 
-    def track(ego_cols, agent_cols):  # ego [B,T,F], agents [B,K,T,F] -> [B, T + K·T, F]
-        return torch.cat([torch.stack(ego_cols, -1), torch.stack(agent_cols, -1).flatten(1, 2)], 1)
+        def maps(ego_cols, agent_cols):
+            # ego_cols / agent_cols: {output slot: (input feature, scale)}; slot 0 is_ego, 1 present, 5 t
+            e_w, a_w = torch.zeros(fe, 6), torch.zeros(fa, 6)
+            e_c, a_c = torch.zeros(t, 6), torch.zeros(t, 6)
+            e_c[:, 0] = e_c[:, 1] = 1.0
+            e_c[:, 5] = a_c[:, 5] = tfeat
+            a_w[0, 1] = 1.0  # present
+            for slot, (feat, scale) in ego_cols.items():
+                e_w[feat, slot] = scale
+            for slot, (feat, scale) in agent_cols.items():
+                a_w[feat, slot] = scale
+            return e_w, e_c, a_w, a_c
 
-    velocity = track([one, one, speed * cos_h / 20, speed * sin_h / 20, accel / 5, tb],
-                     [a_zero, present, a[..., 3], a[..., 4], a_zero, ta])
-    yaw = track([one, one, cos_h, sin_h, yaw_rate, tb], [a_zero, present, a[..., 5], a[..., 6], a_zero, ta])
-    dv = torch.diff(agents[..., 3:5], dim=2, prepend=agents[..., :1, 3:5]) / 5  # [B, K, T, 2] per step
-    acceleration = track([one, one, accel / 5, speed / 20, lat, tb],
-                         [a_zero, present, dv[..., 0], dv[..., 1], a_zero, ta])
+        dyn = {
+            "velocity": maps({2: (0, 1 / 20), 4: (4, 1 / 5)}, {2: (3, 1 / 20), 3: (4, 1 / 20)}),
+            "yaw": maps({2: (1, 1.0), 3: (2, 1.0), 4: (3, 1.0)}, {2: (5, 1.0), 3: (6, 1.0)}),
+            "acceleration": maps({2: (4, 1 / 5), 3: (0, 1 / 20), 4: (5, 1.0)}, {}),
+        }
+        for name, (e_w, e_c, a_w, a_c) in dyn.items():
+            for part, value in (("ego_w", e_w), ("ego_c", e_c), ("agent_w", a_w), ("agent_c", a_c)):
+                self.register_buffer(f"{name}_{part}", value, persistent=False)
+        dv_w = torch.zeros(2, 6)
+        dv_w[0, 2] = dv_w[1, 3] = 1 / 5
+        self.register_buffer("dv_w", dv_w, persistent=False)
+        ref_w, ref_c = torch.zeros(fr, 6), torch.zeros(6)
+        ref_w[0, 1], ref_w[1, 2], ref_w[2, 3], ref_c[0] = 1.0, 1 / 50, 1 / 50, 1.0
+        lane_w = torch.zeros(fl, 6)
+        for i, scale in enumerate([1.0, 1 / 50, 1 / 50, 1.0, 1.0]):
+            lane_w[i, i + 1] = scale
+        self.register_buffer("ref_w", ref_w, persistent=False)
+        self.register_buffer("ref_c", ref_c, persistent=False)
+        self.register_buffer("lane_w", lane_w, persistent=False)
 
-    ref = obs["ref_points"]  # [B, R, Fr]
-    ref_tok = torch.cat([torch.ones_like(ref[..., :1]), ref[..., :1], ref[..., 1:3] / 50,
-                         torch.zeros_like(ref[..., :2])], -1)  # [B, R, 6]
-    lane_tok = torch.cat([torch.zeros_like(ln[..., :1]), ln[..., :5]], -1).flatten(1, 2)  # [B, M·P, 6]
-    reference_point = torch.cat([ref_tok, lane_tok], 1)
+    def _track(self, name: str, obs, extra=None) -> torch.Tensor:
+        w = {p: getattr(self, f"{name}_{p}") for p in ("ego_w", "ego_c", "agent_w", "agent_c")}
+        ego = obs["ego"] @ w["ego_w"] + w["ego_c"]  # [B, T, 6]
+        agents = obs["agents"] @ w["agent_w"] + w["agent_c"]  # [B, K, T, 6]
+        if extra is not None:
+            agents = agents + extra
+        return torch.cat([ego, agents.flatten(1, 2)], 1)  # [B, T + K·T, 6]
 
-    command = obs["command"]  # [B, Nc]
-    command_tok = torch.cat([bev_tokens, command[:, None, :].expand(-1, bev_tokens.shape[1], -1)], -1)
-    return {"tracking": tracking, "mapping": mapping, "velocity": velocity, "yaw": yaw,
-            "acceleration": acceleration, "reference_point": reference_point, "bev": bev_tokens,
-            "command": command_tok}
+    def build(self, name: str, obs: dict[str, torch.Tensor], bev: torch.Tensor) -> torch.Tensor:
+        if name == "tracking":
+            a = obs["agents"] * self.a_scale
+            return torch.cat([a, self.t_agents.expand(*a.shape[:3], 1)], -1).flatten(1, 2)
+        if name == "mapping":
+            ln = obs["map"] * self.l_scale
+            return torch.cat([ln, self.p_lanes.expand(*ln.shape[:3], 1)], -1).flatten(1, 2)
+        if name in ("velocity", "yaw"):
+            return self._track(name, obs)
+        if name == "acceleration":
+            v = obs["agents"][..., 3:5]  # [B, K, T, 2]
+            dv = torch.cat([torch.zeros_like(v[:, :, :1]), v[:, :, 1:] - v[:, :, :-1]], 2)
+            return self._track(name, obs, dv @ self.dv_w)
+        if name == "reference_point":
+            ref = obs["ref_points"] @ self.ref_w + self.ref_c  # [B, R, 6]
+            lanes = (obs["map"] @ self.lane_w).flatten(1, 2)  # [B, M·P, 6]
+            return torch.cat([ref, lanes], 1)
+        if name == "bev":
+            return bev
+        if name == "command":
+            cmd = obs["command"][:, None, :].expand(-1, bev.shape[1], -1)
+            return torch.cat([bev, cmd], -1)
+        raise KeyError(name)
+
+    def lazy(self, obs, bev) -> "_LazyTokens":
+        return _LazyTokens(self, obs, bev)
+
+    def forward(self, obs, bev) -> dict[str, torch.Tensor]:
+        return {name: self.build(name, obs, bev) for name in EXPERT_NAMES}
+
+
+class _LazyTokens:
+    """Mapping expert name -> its modality tokens, built on first access."""
+
+    def __init__(self, tokenizer: ModalityTokenizer, obs, bev):
+        self._tok, self._obs, self._bev, self._cache = tokenizer, obs, bev, {}
+
+    def __getitem__(self, name: str) -> torch.Tensor:
+        if name not in self._cache:
+            self._cache[name] = self._tok.build(name, self._obs, self._bev)
+        return self._cache[name]
 
 
 # --------------------------------------------------------------------------------------------
@@ -260,7 +316,9 @@ class MixtureOfSparseExperts(nn.Module):
         idx = torch.arange(probs.shape[-1], device=probs.device).expand_as(probs)
         return GateOutput(logits, probs, idx, probs, probs, mask, routing_stats(probs, mask))
 
-    def forward(self, f_ego: torch.Tensor, tokens: dict[str, torch.Tensor]) -> tuple[torch.Tensor, GateOutput]:
+    def forward(self, f_ego: torch.Tensor, tokens) -> tuple[torch.Tensor, GateOutput]:
+        """f_ego [B, L, d]; tokens: mapping expert name -> raw modality tokens [B, L_m, F_m]
+        (a :class:`_LazyTokens` so that unselected modalities are never built)."""
         gate = self.gate(f_ego)
         bsz = f_ego.shape[0]
         out = torch.zeros_like(f_ego)  # F_motion [B, L, d]

@@ -6,7 +6,6 @@ import torch
 
 from _model_obs import one_thread, random_obs
 from expertad import EXPERT_NAMES, build_model, switch_loss
-from expertad.modules import modality_tokens
 
 _single_thread = pytest.fixture(autouse=True, scope="module")(one_thread)
 
@@ -15,7 +14,7 @@ def trunk_inputs(model, batch=6, seed=0):
     obs, _ = model._read(random_obs((batch,), seed=seed))
     bev = model.bev_encoder(obs["bev"])
     f_ego = model._queries(obs, bev, bev)
-    return f_ego, modality_tokens(obs, bev)
+    return f_ego, model.tokenizer(obs, bev)
 
 
 def dense_mixture(mose, f_ego, tokens, weights):

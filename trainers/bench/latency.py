@@ -11,7 +11,9 @@ Latency is per forward pass in eval mode under ``torch.inference_mode`` (median 
 range over many calls), at batch 1 and batch 64, with one thread and with all threads. GFLOPs are
 counted by ``torch.utils.flop_counter.FlopCounterMode`` (a multiply-add = 2 FLOPs) for one forward
 of one sample (a batch-64 forward divided by 64, which averages over the routing decisions).
-The JSON's ``variants.<name>.latency_ms_b1/latency_ms_b64`` are the one-thread medians.
+The JSON's ``variants.<name>.latency_ms_b1/latency_ms_b64`` are the one-thread wall-clock medians;
+``cpu_ms_b1/cpu_ms_b64`` the one-thread CPU-time medians (the cost on a dedicated core: on a
+shared, oversubscribed machine the wall clock also counts time spent preempted).
 """
 
 from __future__ import annotations
@@ -72,8 +74,14 @@ def count_gflops(model, obs: TensorDict) -> float:
     return counter.get_total_flops() / 1e9
 
 
-def _time_calls(models: dict, obs: TensorDict, calls: int, warmup: int) -> dict[str, list[float]]:
-    times = {name: [] for name in models}
+def _time_calls(models: dict, obs: TensorDict, calls: int, warmup: int) -> tuple[dict, dict]:
+    """Per-call wall-clock and CPU milliseconds, variants interleaved (order rotated each round).
+
+    The CPU time is the calling thread's (``time.thread_time``): with one intra-op thread every op
+    runs there, so it is the forward's cost on a dedicated core, immune to other processes
+    preempting this one on a shared machine."""
+    wall = {name: [] for name in models}
+    cpu = {name: [] for name in models}
     order = list(models)
     with torch.inference_mode():
         for _ in range(warmup):
@@ -83,10 +91,12 @@ def _time_calls(models: dict, obs: TensorDict, calls: int, warmup: int) -> dict[
             rot = order[i % len(order):] + order[: i % len(order)]  # rotate to spread drift evenly
             for name in rot:
                 td = obs.clone()
-                t0 = time.perf_counter()
+                c0, t0 = time.thread_time(), time.perf_counter()
                 models[name](td)
-                times[name].append((time.perf_counter() - t0) * 1e3)
-    return times
+                t1, c1 = time.perf_counter(), time.thread_time()
+                wall[name].append((t1 - t0) * 1e3)
+                cpu[name].append((c1 - c0) * 1e3)
+    return wall, cpu
 
 
 def _summary(ms: list[float]) -> dict:
@@ -124,13 +134,16 @@ def main(argv: list[str] | None = None) -> int:
         results[name]["gflops"] = count_gflops(m, obs[64]) / 64
         results[name]["gflops_b1"] = count_gflops(m, obs[1])
     latency: dict = {name: {} for name in models}
+    cpu_time: dict = {name: {} for name in models}
     try:
         for n_threads in thread_list:
             torch.set_num_threads(n_threads)
             for batch, calls in ((1, args.calls_b1), (64, args.calls_b64)):
-                times = _time_calls(models, obs[batch], calls, args.warmup)
-                for name, ms in times.items():
-                    latency[name][f"b{batch}_t{n_threads}"] = _summary(ms)
+                wall, cpu = _time_calls(models, obs[batch], calls, args.warmup)
+                for name in models:
+                    latency[name][f"b{batch}_t{n_threads}"] = _summary(wall[name])
+                    if n_threads == 1:
+                        cpu_time[name][f"b{batch}_t1"] = _summary(cpu[name])
     finally:
         torch.set_num_threads(prev_threads)
     t1 = 1 if 1 in thread_list else thread_list[0]
@@ -138,18 +151,31 @@ def main(argv: list[str] | None = None) -> int:
         results[name]["latency"] = latency[name]
         results[name]["latency_ms_b1"] = latency[name][f"b1_t{t1}"]["median"]
         results[name]["latency_ms_b64"] = latency[name][f"b64_t{t1}"]["median"]
+        if cpu_time[name]:
+            results[name]["cpu_time"] = cpu_time[name]
+            results[name]["cpu_ms_b1"] = cpu_time[name]["b1_t1"]["median"]
+            results[name]["cpu_ms_b64"] = cpu_time[name]["b64_t1"]["median"]
     ref = results["expert_all_dense"]
     ratios = {
         "latency_b1": results["expert"]["latency_ms_b1"] / ref["latency_ms_b1"],
         "latency_b64": results["expert"]["latency_ms_b64"] / ref["latency_ms_b64"],
         "gflops": results["expert"]["gflops"] / ref["gflops"],
     }
-    targets = {"latency_b1": 0.85, "latency_b64": 0.75, "gflops": 0.70}
+    if "cpu_ms_b1" in ref:
+        ratios["cpu_b1"] = results["expert"]["cpu_ms_b1"] / ref["cpu_ms_b1"]
+        ratios["cpu_b64"] = results["expert"]["cpu_ms_b64"] / ref["cpu_ms_b64"]
+    targets = {"latency_b1": 0.85, "latency_b64": 0.75, "gflops": 0.70, "cpu_b1": 0.85, "cpu_b64": 0.75}
+    targets = {k: v for k, v in targets.items() if k in ratios}
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # pragma: no cover
+        load = None
     report = {
         "bench": "latency",
         "torch": torch.__version__,
         "machine": platform.processor() or platform.machine(),
         "cpu_count": all_threads,
+        "load_average_1min": load,
         "threads": thread_list,
         "one_thread_setting": t1,
         "calls": {"b1": args.calls_b1, "b64": args.calls_b64, "warmup": args.warmup},
@@ -163,15 +189,21 @@ def main(argv: list[str] | None = None) -> int:
     # ---- table ----
     cols = [f"b{b}_t{n}" for n in thread_list for b in (1, 64)]
     head = f"{'variant':<18}{'params':>9}{'GFLOPs':>9}" + "".join(f"{c + ' ms':>19}" for c in cols)
+    if any(cpu_time.values()):
+        head += "".join(f"{'cpu ' + c + ' ms':>19}" for c in ("b1_t1", "b64_t1"))
     print(head)
     print("-" * len(head))
     for name in models:
         r = results[name]
         cells = "".join(f"{latency[name][c]['median']:>10.2f} ±{latency[name][c]['iqr'] / 2:<7.2f}" for c in cols)
+        cells += "".join(f"{cpu_time[name][c]['median']:>10.2f} ±{cpu_time[name][c]['iqr'] / 2:<7.2f}"
+                         for c in ("b1_t1", "b64_t1") if cpu_time[name])
         print(f"{name:<18}{r['params']:>9,}{r['gflops']:>9.4f}{cells}")
-    print("(median ± half the IQR per forward; GFLOPs per sample; tK = K threads)")
+    print("(median ± half the IQR per forward over the calls; wall clock unless 'cpu' = the thread's CPU time; "
+          f"GFLOPs per sample; tK = K threads; 1-min load average {load})")
     print("expert / expert_all_dense: " + ", ".join(
-        f"{k} {v:.3f} (target <= {targets[k]:.2f}{'' if v <= targets[k] else ', MISSED'})" for k, v in ratios.items()))
+        f"{k} {v:.3f} (target <= {targets[k]:.2f}{'' if v <= targets[k] else ', MISSED'})" if k in targets
+        else f"{k} {v:.3f}" for k, v in ratios.items()))
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as fh:
