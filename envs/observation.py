@@ -133,21 +133,17 @@ class EgoFrame:
         self.origin = np.array([x, y], dtype=np.float64)
         self.heading = float(heading)
         self.cos, self.sin = math.cos(heading), math.sin(heading)
+        # row-vector form of x_e = dx cos + dy sin, y_e = dx sin - dy cos (a rotation and a mirror: y left)
+        self._rotation = np.array([[self.cos, self.sin], [self.sin, -self.cos]])
+        self._offset = self.origin @ self._rotation
 
     def points(self, xy: np.ndarray) -> np.ndarray:
         """[..., 2] world positions [m] -> [..., 2] ego-frame positions [m]."""
-        d = xy - self.origin
-        out = np.empty(d.shape)
-        out[..., 0] = d[..., 0] * self.cos + d[..., 1] * self.sin
-        out[..., 1] = d[..., 0] * self.sin - d[..., 1] * self.cos
-        return out
+        return xy @ self._rotation - self._offset
 
     def vectors(self, vxy: np.ndarray) -> np.ndarray:
         """[..., 2] world vectors (e.g. velocities [m/s]) -> ego-frame vectors."""
-        out = np.empty(vxy.shape)
-        out[..., 0] = vxy[..., 0] * self.cos + vxy[..., 1] * self.sin
-        out[..., 1] = vxy[..., 0] * self.sin - vxy[..., 1] * self.cos
-        return out
+        return vxy @ self._rotation
 
     def headings(self, heading: np.ndarray) -> np.ndarray:
         """World headings [rad] -> headings relative to the ego, positive = to the ego's left."""

@@ -1,10 +1,10 @@
 """`expertad-bench env`: observation overhead per scenario, and 1- vs 2-worker collector scaling.
 
-Overhead: per scenario, the bare highway-env `env.step` (cheap built-in observation, the simulator only)
-and our full TorchRL `env.step` (simulator + structured observation + facts + transforms) are stepped
-alternately (raw, ours, raw, ours, ...) with the same seed and the IDLE action, after a warm-up. Printed:
-median step times [ms], the observation builder's own median time, and the overhead ratios
-(ours - raw) / raw and builder / raw.
+Overhead: per scenario and step (IDLE action, after a warm-up), three nested timings of the same
+transition: the bare highway-env `env.step` (its built-in observation is switched to a no-op, so this is the
+simulator), our observation builder, and our full TorchRL `env.step` (simulator + structured observation +
+facts + transforms). Nesting makes the comparison exact under a changing machine load. Printed: median step
+times [ms] and the per-step ratios' medians, (ours - raw) / raw and builder / raw.
 
 Scaling: `MultiSyncCollector` with 1 and with 2 worker processes (random policy; masked actions run as
 IDLE), both started up front and their batches alternated, frames/s medians and their ratio.
@@ -18,54 +18,56 @@ import functools
 import statistics
 import time
 
+import numpy as np
 import torch
 
-from envs.make import IDLE, env_factory, make_env, make_raw_env
+from envs.make import IDLE, env_factory, make_env
 from envs.scenarios import SCENARIOS
 
 
 def _time_overhead(name: str, steps: int, warmup: int, seed: int) -> dict[str, float]:
-    # Same traffic in both: make_env(seed) resets once with the seed, and ours.reset() below once more without.
-    raw = make_raw_env(name)
-    raw.reset(seed=seed)
-    raw.reset()
+    """Per step, three nested timings of the same transition: the raw highway-env `env.step` (timed around the
+    call our wrapper makes), our observation builder, and our full TorchRL `env.step` around both."""
     ours = make_env(name, seed=seed)
     wrapper = ours.base_env._env
-    builder = wrapper.builder
+    raw_env, builder = wrapper.env, wrapper.builder
+    raw_times: list[float] = []
     build_times: list[float] = []
-    original_build = builder.build
+    raw_step, build = raw_env.step, builder.build
 
-    def timed_build(env):  # the builder's own share of our step
+    def timed_raw_step(action):
         t0 = time.perf_counter()
-        out = original_build(env)
+        out = raw_step(action)
+        raw_times.append(time.perf_counter() - t0)
+        return out
+
+    def timed_build(env):
+        t0 = time.perf_counter()
+        out = build(env)
         build_times.append(time.perf_counter() - t0)
         return out
 
-    builder.build = timed_build
+    raw_env.step, builder.build = timed_raw_step, timed_build
     td = ours.reset()
-    raw_times, our_times = [], []
-    for i in range(warmup + steps):
-        t0 = time.perf_counter()
-        _, _, terminated, truncated, _ = raw.step(IDLE)
-        t_raw = time.perf_counter() - t0
-        if terminated or truncated:
-            raw.reset()
+    full_times: list[float] = []
+    for _ in range(warmup + steps):
         td["action"] = torch.tensor(IDLE)
         t0 = time.perf_counter()
         td = ours.step(td)
-        t_ours = time.perf_counter() - t0
+        full_times.append(time.perf_counter() - t0)
         td = ours.step_mdp(td) if not td["next", "done"].item() else ours.reset()
-        if i >= warmup:
-            raw_times.append(t_raw)
-            our_times.append(t_ours)
-    builds = build_times[warmup:] or build_times
-    raw_ms = 1e3 * statistics.median(raw_times)
-    ours_ms = 1e3 * statistics.median(our_times)
-    build_ms = 1e3 * statistics.median(builds)
-    raw.close()
     ours.close()
-    return {"raw_ms": raw_ms, "ours_ms": ours_ms, "build_ms": build_ms,
-            "overhead": (ours_ms - raw_ms) / raw_ms, "build_ratio": build_ms / raw_ms}
+    raw = np.asarray(raw_times[warmup:])
+    full = np.asarray(full_times[warmup:])
+    built = np.asarray(build_times[warmup:])
+    return {
+        "raw_ms": 1e3 * float(np.median(raw)),
+        "ours_ms": 1e3 * float(np.median(full)),
+        "build_ms": 1e3 * float(np.median(built)),
+        # per-step ratios, then their median: robust to the machine's load changing during the run
+        "overhead": float(np.median((full - raw) / raw)),
+        "build_ratio": float(np.median(built / raw)),
+    }
 
 
 def _collector_scaling(name: str, frames: int, batches: int, seed: int) -> tuple[list[float], list[float]]:
@@ -100,7 +102,7 @@ def _collector_scaling(name: str, frames: int, batches: int, seed: int) -> tuple
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="expertad-bench env", description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", default=",".join(SCENARIOS), help="comma-separated scenario names")
-    parser.add_argument("--steps", type=int, default=20, help="timed steps per scenario (each of raw and ours)")
+    parser.add_argument("--steps", type=int, default=40, help="timed steps per scenario (each of raw and ours)")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--collector-scenario", default="highway")
     parser.add_argument("--frames", type=int, default=60, help="frames per collector batch")
@@ -114,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         if n not in SCENARIOS:
             parser.error(f"unknown scenario {n!r}; valid: {', '.join(SCENARIOS)}")
 
-    print(f"observation overhead (median of {args.steps} interleaved steps, IDLE action, 1 torch thread)")
+    print(f"observation overhead (medians over {args.steps} steps, nested timings, IDLE action, 1 torch thread)")
     print(f"{'scenario':<16} {'raw ms':>8} {'ours ms':>8} {'build ms':>9} {'overhead':>9} {'build/raw':>10}")
     for name in names:
         r = _time_overhead(name, args.steps, args.warmup, args.seed)
