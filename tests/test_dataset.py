@@ -165,3 +165,14 @@ def test_expected_shapes(dataset):
         load_dataset(out, expected_shapes={"bev": (4, 4, 64, 64)})
     with pytest.raises(DatasetError, match="'lidar'.*missing"):
         load_dataset(out, expected_shapes={"lidar": (16,)})
+
+
+def test_two_workers_collect_the_same_episodes(dataset, tmp_path):
+    """Seed ranges per worker: the parallel collection equals the serial one, episode by episode."""
+    out, manifest = dataset
+    collect(["intersection"], 2, 5, str(tmp_path / "par"), workers=2, progress=False)
+    serial = load_dataset(out, val_fraction=0.0).train
+    parallel = load_dataset(tmp_path / "par", val_fraction=0.0).train
+    assert serial.batch_size == parallel.batch_size
+    for key in ("action", "ego_world", "bev", ("next", "reward")):
+        assert torch.equal(serial[key], parallel[key]), key
