@@ -344,9 +344,6 @@ class RuleDemonstrator:
     def _lane_bias(self, env: Any, ego: Any, side: Any, delta: int) -> float:
         p = self.params
         bias = p.keep_right_bias * delta
-        if self.scenario.name == "two-way":
-            # Lane 0 of ("a","b") is the oncoming lane: only worth it to overtake (IDM gain).
-            bias = p.keep_right_bias * delta
         if p.exit_lane_bias and self.scenario.goal_kind == "exit":
             bias += p.exit_lane_bias * delta
         return bias
@@ -451,7 +448,6 @@ class RuleDemonstrator:
             if dx0 < 0 and same_dir and not changes_lane and getattr(v, "lane_index", None) == ego.lane_index:
                 continue  # the follower in our lane is responsible for its own gap (it runs IDM)
             oncoming = abs(_wrap(v.heading - eh0)) > 3 * np.pi / 4
-            crossing = not same_dir and not oncoming
             rel = traj[:, :2] - ego_traj[:, :2]
             eh = ego_traj[:, 2]
             c, s = np.cos(eh), np.sin(eh)
