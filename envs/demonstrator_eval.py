@@ -72,6 +72,7 @@ def run_episode(env: Any, demo: Any, seed: int, lead_brake: bool) -> dict[str, f
             brake.step = brake.before_step
     total, speeds, crashed, steps = 0.0, [], False, 0
     goal = get_scenario(demo.scenario.name).goal_kind
+    goal_x = get_scenario(demo.scenario.name).extra.get("goal_x")
     last_leg = list(u.vehicle.route)[-1] if getattr(u.vehicle, "route", None) else None
     reached = False
     done = False
@@ -84,18 +85,21 @@ def run_episode(env: Any, demo: Any, seed: int, lead_brake: bool) -> dict[str, f
         total += float(r)
         speeds.append(float(u.vehicle.speed))
         crashed = crashed or bool(u.vehicle.crashed)
-        reached = reached or _goal_reached(u, goal, info, last_leg)
+        reached = reached or _goal_reached(u, goal, info, last_leg, goal_x)
         steps += 1
-        done = term or trunc
+        # the registry's duration ends every scenario (make_env truncates there; merge-v0 / two-way-v0 do not)
+        done = term or trunc or u.time >= u.config["duration"]
     success = (not crashed) and (reached or goal == "duration")
     return {"return": total, "speed": float(np.mean(speeds)), "crashed": float(crashed), "steps": steps,
             "success": float(success)}
 
 
-def _goal_reached(u: Any, goal: str, info: dict, last_leg: Any) -> bool:
-    """Exit taken (exit), destination reached (arrival); duration goals are survival only."""
+def _goal_reached(u: Any, goal: str, info: dict, last_leg: Any, goal_x: float | None = None) -> bool:
+    """Exit taken (exit), destination reached (arrival), past `goal_x` (pass); duration goals are survival only."""
     if goal == "exit":
         return bool(info.get("is_success", False))
+    if goal == "pass":  # merge: past the end of the merge section without crashing
+        return bool(not u.vehicle.crashed and u.vehicle.position[0] > goal_x)
     if goal == "arrival":
         if hasattr(u, "has_arrived"):
             return bool(u.has_arrived(u.vehicle))

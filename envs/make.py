@@ -31,6 +31,9 @@ from torchrl.envs.gym_like import BaseInfoDictReader
 from envs.events import LeadBrakeEvent
 from envs.observation import (
     ACCEL_CLIP,
+    COMMAND_FOLLOW,
+    COMMAND_RIGHT,
+    N_COMMANDS,
     LATERAL_OFFSET_CLIP,
     N_ACTIONS,
     POSITION_CLIP,
@@ -50,6 +53,11 @@ LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(N_ACTIONS)
 _CHEAP_OBSERVATION = {"type": "AttributesObservation", "attributes": []}
 # intersection-v0's arrival test uses 25 m into the exit lane; we use the same for the roundabout.
 ARRIVAL_DISTANCE = 25.0  # [m]
+# exit: `nav.command` says "turn right" while the end of the exit lane is at most this far ahead and the ego
+# is not in the exit lane yet (6 lane changes at ~25 m/s take ~150 m).
+EXIT_COMMAND_DISTANCE = 300.0  # [m]
+# Progress of the route goals ("exit", "pass") stays below this until the goal is reached.
+PROGRESS_BEFORE_GOAL = 0.99
 FACTS_KEY = "expertad"
 
 
@@ -74,9 +82,13 @@ def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
 
 
 def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The highway-env config of `scenario` with `overrides` applied; ValueError on unknown keys."""
+    """The highway-env config of `scenario` with `overrides` applied; ValueError on unknown keys.
+
+    Valid keys: the env class's `default_config()` keys, plus the keys the registry itself sets (e.g.
+    `duration` for merge-v0 / two-way-v0, whose defaults lack it but whose episodes the wrapper truncates by it).
+    """
     overrides = dict(overrides or {})
-    valid = default_config_keys(scenario.env_id)
+    valid = sorted(set(default_config_keys(scenario.env_id)) | set(scenario.config))
     unknown = sorted(k for k in overrides if k not in valid)
     if unknown:
         raise ValueError(
@@ -207,6 +219,8 @@ class ScenarioWrapper(gym.Wrapper):
         if self.event is not None:
             self.event.before_step(env)
         _, reward, terminated, truncated, _ = self.env.step(self.executed_action)
+        # Every scenario ends at its duration (merge-v0 and two-way-v0 never truncate by themselves).
+        truncated = bool(truncated) or float(env.time) >= float(env.config["duration"])
         obs = self.builder.build(env)
         obs, info = self._finish(env, obs, truncated=bool(truncated))
         return obs, float(reward), bool(terminated), bool(truncated), info
@@ -235,6 +249,10 @@ class ScenarioWrapper(gym.Wrapper):
             "agents_world": obs.pop("agents_world"),
             "agent_ids": obs.pop("agent_ids"),
         }
+        if self.scenario.goal_kind == "exit":
+            command = np.zeros(N_COMMANDS, dtype=np.float32)
+            command[self._exit_command(env, arrived)] = 1.0
+            obs["nav"]["command"] = command
         if self.demonstrator is not None:
             facts["expert_action"] = np.asarray(int(self.demonstrator.act(env)), dtype=np.int64)
         return obs, {FACTS_KEY: facts}
@@ -258,13 +276,27 @@ class ScenarioWrapper(gym.Wrapper):
             except (KeyError, IndexError):
                 end = start + 1.0
             self._exit_x = (start, max(end, start + 1.0))
+        if self.scenario.goal_kind == "pass":
+            start = float(env.vehicle.position[0])
+            self._exit_x = (start, max(float(self.scenario.extra["goal_x"]), start + 1.0))
+
+    def _exit_command(self, env: Any, arrived: bool) -> int:
+        """exit: "turn right" while the exit is near ahead and the ego is not in the exit lane yet."""
+        ego = env.vehicle
+        index = tuple(ego.lane_index)
+        in_exit_lane = index[:2] == ("2", "exit") or index == ("1", "2", env.config["lanes_count"])
+        ahead = self._exit_x[1] - float(ego.position[0])  # [m] to the end of the exit lane
+        if not arrived and not in_exit_lane and 0.0 < ahead <= EXIT_COMMAND_DISTANCE:
+            return COMMAND_RIGHT
+        return COMMAND_FOLLOW
 
     def _arrived(self, env: Any, truncated: bool) -> bool:
         """Goal reached: sticky within an episode once the destination / exit has been reached."""
         if self._reached:
             return True
-        self._reached = self._goal_test(env, truncated) and self.scenario.goal_kind != "duration"
-        return self._reached or self._goal_test(env, truncated)
+        hit = self._goal_test(env, truncated)
+        self._reached = hit and self.scenario.goal_kind != "duration"
+        return hit
 
     def _goal_test(self, env: Any, truncated: bool) -> bool:
         ego = env.vehicle
@@ -272,6 +304,8 @@ class ScenarioWrapper(gym.Wrapper):
         if kind == "duration":
             # goal = survive the whole episode
             return bool(truncated and not ego.crashed and env.time >= env.config["duration"])
+        if kind == "pass":
+            return bool(not ego.crashed and float(ego.position[0]) > float(self.scenario.extra["goal_x"]))
         if kind == "exit":
             index = tuple(ego.lane_index)
             return index[:2] == ("2", "exit") or index == ("1", "2", env.config["lanes_count"])
@@ -293,9 +327,12 @@ class ScenarioWrapper(gym.Wrapper):
             self._progress = 1.0
         elif kind == "duration":
             self._progress = min(1.0, float(env.time) / float(env.config["duration"]))
-        elif kind == "exit":
+        elif kind in ("exit", "pass"):
+            # along x from the start to the exit ramp / the goal point; below 1 until the goal is reached
+            # (passing the exit on the highway is not taking it)
             start, end = self._exit_x
-            self._progress = max(self._progress, float(np.clip((env.vehicle.position[0] - start) / (end - start), 0, 1)))
+            frac = float(np.clip((env.vehicle.position[0] - start) / (end - start), 0.0, PROGRESS_BEFORE_GOAL))
+            self._progress = max(self._progress, frac)
         else:
             route = self.builder.route
             ego = env.vehicle

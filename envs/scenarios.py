@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 SKILL_GROUPS = ("merge", "overtake", "emergency_brake", "give_way", "navigation")
 
-GoalKind = Literal["duration", "arrival", "exit"]
+GoalKind = Literal["duration", "arrival", "exit", "pass"]
 
 # Policy frequency shared by every scenario [Hz]: one meta-action per second.
 POLICY_FREQUENCY = 1
@@ -32,8 +32,15 @@ class Scenario:
     config:      highway-env config applied on top of the id's defaults.
     skill:       skill group (one of SKILL_GROUPS), for per-group metrics (paper Table 2).
     goal:        what success means, in words.
-    goal_kind:   "duration" (survive the whole episode), "arrival" (reach the destination),
-                 "exit" (leave the highway by the exit lane).
+    goal_kind:   what the episode facts `arrived` / `route_progress` (envs/make.py) measure:
+                 "duration": survive the whole episode (`arrived` once truncated at `duration` without a
+                     crash; progress = time / duration);
+                 "arrival": reach the destination of the ego's planned route (progress along the route);
+                 "exit": leave the highway by the exit lane (progress along x to the exit ramp, < 1 until
+                     the exit lane is taken);
+                 "pass": drive past the world x `extra["goal_x"]` m (merge-v0 ends the episode there)
+                     without crashing (progress along x from the start to that point, < 1 until passed).
+                 Every scenario is truncated at `env.time >= config["duration"]` by the wrapper.
     lane_changes: False where lateral meta-actions are never available (masked).
     lead_brake:  emergency-brake variant: a vehicle ahead of the ego brakes hard at a random moment.
     """
@@ -90,7 +97,9 @@ SCENARIOS: dict[str, Scenario] = {
         config={"action": _action(), "policy_frequency": POLICY_FREQUENCY, "simulation_frequency": 5, "duration": 20},
         skill="merge",
         goal="let the merging vehicles in and pass the merge section without crashing",
-        goal_kind="duration",
+        goal_kind="pass",
+        # merge-v0 terminates the episode once the ego is past x = 370 m (the end of the merge section)
+        extra={"goal_x": 370.0},
     ),
     "roundabout": Scenario(
         name="roundabout",

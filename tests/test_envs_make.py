@@ -252,3 +252,107 @@ def test_expert_labels_from_an_injected_demonstrator():
 def test_bad_demonstrator_object_is_rejected():
     with pytest.raises(ValueError, match="reset"):
         make_env("highway", expert_labels=True, demonstrator=object())
+
+
+# ---------------------------------------------------------------------------------------------- episode ends, goals
+def _drive(env, policy, max_steps: int = 50):
+    """Roll `policy(td) -> action index` until done; the stacked "next" transitions."""
+    td = env.reset()
+    out = []
+    for _ in range(max_steps):
+        td["action"] = torch.tensor(policy(td))
+        td = env.step(td)
+        out.append(td["next"].clone())
+        if td["next", "done"].item():
+            break
+        td = env.step_mdp(td)
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize("name", ["merge", "two-way"])
+def test_truncates_exactly_at_the_duration(name):
+    # merge-v0 / two-way-v0 never truncate by themselves; `duration` is also a valid override there
+    env = make_env(name, seed=0, overrides={"duration": 4}, expert_labels=True)
+    nxt = _drive(env, lambda td: int(td["expert_action"]))
+    assert not nxt["crashed"].any()
+    assert len(nxt) == 4
+    assert nxt["truncated"][-1].item() and not nxt["truncated"][:-1].any()
+    assert nxt["done"][-1].item()
+    if name == "two-way":  # a duration goal: survived the whole episode
+        assert nxt["arrived"][-1].item() and not nxt["arrived"][:-1].any()
+        assert nxt["route_progress"][-1].item() == pytest.approx(1.0)
+
+
+def test_merge_passing_the_merge_section_is_arrival():
+    from envs.demonstrator_policy import DemonstratorPolicy
+
+    assert SCENARIOS["merge"].goal_kind == "pass"
+    env = make_env("merge", seed=0, expert_labels=True)
+    rollout = env.rollout(30, policy=DemonstratorPolicy(), break_when_any_done=True)
+    nxt = rollout["next"]
+    road = road_env(env)
+    assert nxt["terminated"][-1].item() and not nxt["crashed"].any()
+    assert road.vehicle.position[0] > SCENARIOS["merge"].extra["goal_x"]
+    assert nxt["arrived"][-1].item() and not nxt["arrived"][:-1].any()
+    progress = nxt["route_progress"].squeeze(-1)
+    assert progress[-1].item() == 1.0 and (progress[:-1] < 1).all()
+    assert (progress[1:] >= progress[:-1]).all() and progress[-2].item() > 0.5
+
+
+def test_merge_short_episode_is_not_arrival():
+    env = make_env("merge", seed=0, overrides={"duration": 3}, expert_labels=True)
+    nxt = _drive(env, lambda td: int(td["expert_action"]))
+    assert nxt["truncated"][-1].item() and not nxt["arrived"].any()
+    assert 0 < nxt["route_progress"][-1].item() < 1
+
+
+def _exit_policy(take_exit: bool):
+    def policy(td):
+        mask = td["action_mask"]
+        if take_exit and mask[LANE_RIGHT]:
+            return LANE_RIGHT
+        return FASTER if mask[FASTER] else IDLE
+
+    return policy
+
+
+def test_exit_progress_stays_below_one_without_taking_the_exit():
+    env = make_env("exit", seed=0, overrides={"duration": 30})
+    nxt = _drive(env, _exit_policy(take_exit=False))
+    road = road_env(env)
+    assert road.vehicle.position[0] > 520, "the ego must drive past the exit on the highway"
+    assert not nxt["arrived"].any()
+    assert (nxt["route_progress"] < 1).all() and nxt["route_progress"][-1].item() > 0.9
+
+
+def test_exit_command_turns_right_near_the_exit_and_arrival_completes():
+    from envs.make import EXIT_COMMAND_DISTANCE
+    from envs.observation import COMMAND_FOLLOW, COMMAND_RIGHT
+
+    env = make_env("exit", seed=0, overrides={"duration": 30, "vehicles_count": 1})  # nothing to crash into
+    td = env.reset()
+    road = road_env(env)
+    commands, xs, lanes = [], [], []
+    nxt = None
+    for _ in range(30):
+        commands.append(int(td["nav", "command"].argmax()))
+        xs.append(float(road.vehicle.position[0]))
+        lanes.append(tuple(road.vehicle.lane_index))
+        near = xs[-1] < 400 and xs[-1] > 500 - EXIT_COMMAND_DISTANCE
+        if near:  # the exit is ahead and the ego is still on the highway
+            assert commands[-1] == COMMAND_RIGHT, (xs[-1], lanes[-1])
+        if xs[-1] < 500 - EXIT_COMMAND_DISTANCE - 1:
+            assert commands[-1] == COMMAND_FOLLOW
+        if td["arrived"].item():
+            assert commands[-1] == COMMAND_FOLLOW
+        # drive right only once told to
+        action = LANE_RIGHT if commands[-1] == COMMAND_RIGHT and td["action_mask"][LANE_RIGHT] else (
+            FASTER if td["action_mask"][FASTER] else IDLE)
+        td["action"] = torch.tensor(action)
+        td = env.step(td)
+        nxt = td["next"]
+        if nxt["done"].item() or nxt["arrived"].item():
+            break
+        td = env.step_mdp(td)
+    assert COMMAND_RIGHT in commands
+    assert nxt["arrived"].item() and nxt["route_progress"].item() == 1.0

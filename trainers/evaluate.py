@@ -265,9 +265,8 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
         on_road = True
         progress = 0.0
         steps = 0
-        terminated = False
-        # The registry's duration is the episode limit for every scenario: merge-v0 and two-way-v0
-        # never truncate by themselves (two-way would run until a crash).
+        # The env ends every episode (a crash, its goal, or truncation at the registry's duration); the
+        # bound only guards against a broken env.
         for steps in range(1, max_steps + 1):
             t0 = time.perf_counter()
             if demo is not None:
@@ -306,7 +305,6 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
             arrived = arrived or bool(_fact(nxt, "arrived").reshape(-1)[0])
             progress = max(progress, float(_fact(nxt, "route_progress").reshape(-1)[0]))
             done = bool(nxt["done"].reshape(-1)[0])
-            terminated = bool(nxt["terminated"].reshape(-1)[0])
             td = step_mdp(td)
             if done:
                 break
@@ -327,7 +325,8 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
         on_road_at_end=on_road,
         arrived=arrived,
         route_progress=progress,
-        reached_end=not crashed and on_road and (steps >= max_steps or terminated),
+        # one definition: the env's facts (for duration goals `arrived` = survived to the time limit)
+        reached_end=arrived and not crashed,
         speeds=speeds,
         rewards=rewards,
         ttc=ttcs,

@@ -54,7 +54,8 @@ class EpisodeRecord:
 
     scenario:        registry name.
     seed:            the reset seed of the episode (pairs episodes across policies).
-    goal_kind:       "duration" | "arrival" | "exit" (the scenario's, see envs/scenarios.py).
+    goal_kind:       "duration" | "arrival" | "exit" | "pass" (the scenario's, see envs/scenarios.py);
+                     every kind but "duration" is a route goal (RC = route_progress, success = arrived).
     steps:           decisions taken until the episode ended.
     max_steps:       the episode limit in decisions (duration x policy_frequency).
     crashed:         the episode ended in a crash.
@@ -63,9 +64,9 @@ class EpisodeRecord:
     on_road_at_end:  the ego is on the road at the last step.
     arrived:         the scenario's goal (destination / exit) was reached.
     route_progress:  furthest progress along the route, in [0, 1] (used where the goal is a route end).
-    reached_end:     the episode ended without a crash at its natural end: the time limit, or the
-                     env's own end of the task (merge-v0 terminates once the merge section is passed,
-                     before the time limit) — for duration goals this counts as the full duration.
+    reached_end:     the episode ended without a crash at its time limit: the env's `arrived` fact of a
+                     duration goal (the env truncates every scenario at its duration) — counts as the
+                     full duration.
     speeds:          ego speed after each decision [m/s].
     rewards:         reward of each decision (env reward + collision penalty).
     ttc:             time to collision with the vehicle ahead in the ego lane after each decision
@@ -113,7 +114,7 @@ class EpisodeRecord:
 
 def route_completion(ep: EpisodeRecord) -> float:
     """RC in [0, 1]: route progress where the goal is a route end, else steps survived / limit."""
-    if ep.goal_kind in ("arrival", "exit"):
+    if ep.goal_kind != "duration":
         return 1.0 if ep.arrived else min(max(ep.route_progress, 0.0), 1.0)
     if ep.max_steps <= 0:
         raise ValueError(f"episode of {ep.scenario!r} has max_steps={ep.max_steps}; expected > 0")
@@ -126,7 +127,7 @@ def is_success(ep: EpisodeRecord) -> bool:
     """No crash, on the road at the end, and the goal reached (arrival, else the full duration)."""
     if ep.crashed or not ep.on_road_at_end:
         return False
-    if ep.goal_kind in ("arrival", "exit"):
+    if ep.goal_kind != "duration":
         return bool(ep.arrived)
     return ep.steps >= ep.max_steps or ep.reached_end
 
