@@ -9,7 +9,7 @@ seed: 0
 run_dir: ${hydra:runtime.output_dir}
 
 data:
-  path: null            # TED dataset folder (expertad-collect --out); null -> the embedded default demo set
+  path: null            # TED dataset folder (expertad-collect --out) or a list of them; null -> the default demo set
   val_fraction: 0.15    # share of episodes held out for validation
   verify_checksums: true
   default:              # collected once when data.path is null, then reused

@@ -221,21 +221,48 @@ def ensure_default_dataset(cfg) -> Path:
     return out
 
 
+def _data_paths(cfg) -> list[Path]:
+    path = cfg.data.path
+    if path is None:
+        return [ensure_default_dataset(cfg)]
+    if isinstance(path, str):
+        return [Path(path)]
+    paths = [Path(str(p)) for p in path]
+    if not paths:
+        raise ValueError("bc config: data.path=[], expected a dataset folder or a non-empty list of them")
+    return paths
+
+
 def make_bc_data(cfg, obs_shapes: Mapping) -> tuple[BCData, TensorDict, dict[str, Any]]:
-    """(train BCData, validation view, manifest) for cfg.data; DatasetError / ValueError before heavy work."""
+    """(train BCData, validation view, manifest) for cfg.data; DatasetError / ValueError before heavy work.
+
+    `data.path` is one dataset folder or a list of them (each split by episode on its own, then joined).
+    """
     from envs.dataset import DatasetError, load_dataset, read_manifest
 
-    path = Path(cfg.data.path) if cfg.data.path is not None else ensure_default_dataset(cfg)
-    read_manifest(path)  # fast checks (folder, manifest, schema) before hashing anything
-    loaded = load_dataset(path, expected_shapes=dict(obs_shapes), verify_checksums=bool(cfg.data.verify_checksums),
-                          val_fraction=float(cfg.data.val_fraction), seed=int(cfg.seed))
-    for key in TARGET_KEYS:
-        if key != "return_to_go" and key not in loaded.train.keys(True):
-            raise DatasetError(f"{path}: field {key!r} (BC target) is missing from the dataset")
-    if loaded.val.batch_size[0] == 0:
-        raise DatasetError(f"{path}: no validation episodes (the dataset holds {loaded.manifest['episodes']} episode(s))")
+    paths = _data_paths(cfg)
+    manifests = [read_manifest(p) for p in paths]  # fast checks (folder, manifest, schema) before hashing
     gamma = float(cfg.loss.gamma)
-    return BCData([bc_view(loaded.train, gamma)]), bc_view(loaded.val, gamma), loaded.manifest
+    train, vals = BCData(), []
+    for path in paths:
+        loaded = load_dataset(path, expected_shapes=dict(obs_shapes), verify_checksums=bool(cfg.data.verify_checksums),
+                              val_fraction=float(cfg.data.val_fraction), seed=int(cfg.seed))
+        for key in TARGET_KEYS:
+            if key != "return_to_go" and key not in loaded.train.keys(True):
+                raise DatasetError(f"{path}: field {key!r} (BC target) is missing from the dataset")
+        if loaded.val.batch_size[0] == 0:
+            raise DatasetError(f"{path}: no validation episodes (the dataset holds {loaded.manifest['episodes']} "
+                               f"episode(s))")
+        train.add(bc_view(loaded.train, gamma))  # returns-to-go per dataset, before joining
+        vals.append(bc_view(loaded.val, gamma))
+        del loaded
+    manifest = manifests[0] if len(manifests) == 1 else {
+        "episodes": sum(m["episodes"] for m in manifests),
+        "transitions": sum(m["transitions"] for m in manifests),
+        "demonstrator": sorted({str(m.get("demonstrator")) for m in manifests}),
+        "paths": [str(p) for p in paths],
+    }
+    return train, torch.cat(vals) if len(vals) > 1 else vals[0], manifest
 
 
 def epoch_batches(n: int, batch_size: int, seed: int, epoch: int) -> list[torch.Tensor]:
