@@ -51,6 +51,33 @@ def _job(args: tuple[str, int, str]) -> tuple[str, int, TensorDictBase]:
     return scenario, seed, collect_episode(scenario, seed, demonstrator)
 
 
+def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool = True, pool: Any = None) -> list:
+    """Run (scenario, seed, demonstrator) episode jobs in order; contiguous seed ranges, one per
+    worker (a spawned Pool, created here unless `pool` is given). Returns (scenario, seed, td)."""
+    results: list[tuple[str, int, TensorDictBase]] = []
+    bar = tqdm(total=len(jobs), desc="collect", unit="ep", disable=not progress)
+    try:
+        if workers == 1 and pool is None:
+            for job in jobs:
+                results.append(_job(job))
+                bar.update()
+        else:
+            chunk = -(-len(jobs) // workers)
+            own = pool is None
+            pool = pool or mp.get_context("spawn").Pool(workers, initializer=_worker_init)
+            try:
+                for res in pool.imap(_job, jobs, chunksize=chunk):
+                    results.append(res)
+                    bar.update()
+            finally:
+                if own:
+                    pool.close()
+                    pool.join()
+    finally:
+        bar.close()
+    return results
+
+
 def collect(
     scenarios: list[str], episodes: int, seed: int, out: str, *, workers: int = 1, demonstrator: str = "rule",
     force: bool = False, progress: bool = True,
@@ -64,20 +91,7 @@ def collect(
         raise ValueError(f"--workers must be >= 1, got {workers}")
     prepare_out(out, force)  # fail before spending minutes collecting
     jobs = [(name, seed + i, demonstrator) for name in scenarios for i in range(episodes)]
-    results: list[tuple[str, int, TensorDictBase]] = []
-    bar = tqdm(total=len(jobs), desc="collect", unit="ep", disable=not progress)
-    if workers == 1:
-        for job in jobs:
-            results.append(_job(job))
-            bar.update()
-    else:
-        chunk = -(-len(jobs) // workers)  # contiguous seed ranges, one per worker
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_worker_init) as pool:
-            for res in pool.imap(_job, jobs, chunksize=chunk):
-                results.append(res)
-                bar.update()
-    bar.close()
+    results = run_jobs(jobs, workers, progress=progress)
     eps = [td for _, _, td in results]
     stats_by = {name: [i for i, (n, _, _) in enumerate(results) if n == name] for name in scenarios}
     manifest = {
