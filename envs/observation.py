@@ -141,6 +141,11 @@ class EgoFrame:
         """[..., 2] world positions [m] -> [..., 2] ego-frame positions [m]."""
         return xy @ self._rotation - self._offset
 
+    def xy(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World x, y arrays [m] -> ego-frame x, y arrays (as `points`, on separate contiguous coordinates:
+        numpy's broadcasting over a trailing axis of 2 is several times slower)."""
+        return x * self.cos + y * self.sin - self._offset[0], x * self.sin - y * self.cos - self._offset[1]
+
     def vectors(self, vxy: np.ndarray) -> np.ndarray:
         """[..., 2] world vectors (e.g. velocities [m/s]) -> ego-frame vectors."""
         return vxy @ self._rotation
@@ -207,6 +212,14 @@ class LaneCache:
         # Drivable-area stamps: per sample, points across the lane every ~0.5 m (a 4 m lane: 9 points) [N, A, 2].
         across = self.widths[self.lane_of][:, None] * np.linspace(-0.5, 0.5, STAMPS_ACROSS)[None, :]  # [N, A] m
         self.stamps = self.xy[:, None, :] + across[..., None] * self.normal[:, None, :]
+        # the same as contiguous per-coordinate arrays (per-step transforms run on these) [N] / [N, A] m
+        self.x, self.y = np.ascontiguousarray(self.xy[:, 0]), np.ascontiguousarray(self.xy[:, 1])
+        self.stamp_x = np.ascontiguousarray(self.stamps[..., 0])
+        self.stamp_y = np.ascontiguousarray(self.stamps[..., 1])
+        # how far a sample's stamps reach from its centre, + 1 m margin (BEV window pre-filter) [N] m
+        self.margin = 0.5 * self.widths[self.lane_of] + 1.0
+        self.n_samples = np.diff(self.offsets)  # [L]
+        self.length_hi = self.lengths + 1e-6  # [L] m, last valid s of each lane (map points)
         tiles = np.floor(self.xy / tile_size).astype(np.int64)
         keys = tiles[:, 0] * 1_000_003 + tiles[:, 1]
         self._order = np.argsort(keys, kind="stable")
@@ -214,23 +227,44 @@ class LaneCache:
         unique, starts = np.unique(sorted_keys, return_index=True)
         ends = np.append(starts[1:], len(sorted_keys))
         self._tiles = {int(k): (int(a), int(b)) for k, a, b in zip(unique, starts, ends)}
+        # tile block (x0, x1, y0, y1) -> (sample indices, their positions); the ego stays in a block for many steps
+        self._blocks: dict[tuple[int, int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _block(self, key: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        block = self._blocks.get(key)
+        if block is None:
+            x0, x1, y0, y1 = key
+            parts = []
+            for ix in range(x0, x1 + 1):
+                for iy in range(y0, y1 + 1):
+                    span = self._tiles.get(ix * 1_000_003 + iy)
+                    if span is not None:
+                        parts.append(self._order[span[0] : span[1]])
+            idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+            block = self._blocks[key] = (idx, self.x[idx], self.y[idx])
+        return block
+
+    def near_d2(self, position: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """Indices of the samples within `radius` m of `position` (world), and their squared distances [m²]."""
+        t = self.tile_size
+        px, py = float(position[0]), float(position[1])
+        key = (
+            math.floor((px - radius) / t), math.floor((px + radius) / t),
+            math.floor((py - radius) / t), math.floor((py + radius) / t),
+        )
+        idx, x, y = self._block(key)
+        dx = x - px
+        dy = y - py
+        dx *= dx
+        dy *= dy
+        dx += dy  # squared distance (the same sum as ((xy - p) ** 2).sum(-1))
+        keep = dx <= radius * radius
+        d2 = dx
+        return idx[keep], d2[keep]
 
     def near(self, position: np.ndarray, radius: float) -> np.ndarray:
         """Indices of the samples within `radius` m of `position` (world)."""
-        t = self.tile_size
-        x0, x1 = int(math.floor((position[0] - radius) / t)), int(math.floor((position[0] + radius) / t))
-        y0, y1 = int(math.floor((position[1] - radius) / t)), int(math.floor((position[1] + radius) / t))
-        parts = []
-        for ix in range(x0, x1 + 1):
-            for iy in range(y0, y1 + 1):
-                span = self._tiles.get(ix * 1_000_003 + iy)
-                if span is not None:
-                    parts.append(self._order[span[0] : span[1]])
-        if not parts:
-            return np.zeros(0, dtype=np.int64)
-        idx = np.concatenate(parts)
-        d = self.xy[idx] - position
-        return idx[(d * d).sum(-1) <= radius * radius]
+        return self.near_d2(position, radius)[0]
 
 
 @dataclass
@@ -245,7 +279,8 @@ class _Frame:
     obstacles: np.ndarray  # [O, 5] static objects, same layout as states
     obstacle_sizes: np.ndarray  # [O, 2]
     row_of: dict[int, int]
-    footprints: np.ndarray  # [N + O, F, 2] world points covering each vehicle's / obstacle's box (m)
+    footprint_x: np.ndarray  # [N + O, F] world x of points covering each vehicle's / obstacle's box (m)
+    footprint_y: np.ndarray  # [N + O, F] world y of the same points (m)
     footprint_velocity: np.ndarray  # [N + O, 2] world velocity of each footprint's owner (m/s)
 
 
@@ -276,6 +311,7 @@ class ObservationBuilder:
 
     # Footprint template in units of (length, width): 1 m x 0.5 m spacing for a 5 m x 2 m car (cells: 2 m x 1 m).
     _FOOT_U = np.stack(np.meshgrid(np.linspace(-0.5, 0.5, 6), np.linspace(-0.5, 0.5, 5), indexing="ij"), -1).reshape(-1, 2)
+    _FOOT_UX, _FOOT_UY = np.ascontiguousarray(_FOOT_U[:, 0]), np.ascontiguousarray(_FOOT_U[:, 1])
 
     def __init__(self, config: ObservationConfig | None = None) -> None:
         self.config = config or ObservationConfig()
@@ -284,6 +320,7 @@ class ObservationBuilder:
         self.cell_y = (c.bev_y_range[0] - c.bev_y_range[1]) / c.bev_cols  # [m] per col
         self.map_offsets = c.map_start + c.map_spacing * np.arange(c.map_points)  # [P] m
         self.ref_distances = c.ref_spacing * (1 + np.arange(c.ref_points))  # [R] m
+        self._frame_base = np.arange(c.history, dtype=np.int64) * (BEV_CHANNELS * c.bev_rows * c.bev_cols)
         self.lanes: LaneCache | None = None
         self.frames: deque[_Frame] = deque(maxlen=c.history)
         self._ids: dict[int, int] = {}
@@ -291,12 +328,17 @@ class ObservationBuilder:
         self._dt = 1.0  # [s] policy period
         self._route: list[tuple] = []
         self.command = COMMAND_FOLLOW
+        self._objects = None
+        self._objects_alive = ()
+        self._aranges = np.arange(0, dtype=np.int64)
 
     # ------------------------------------------------------------------ episode bookkeeping
     def reset(self, env: Any) -> dict[str, np.ndarray]:
         """Cache the (static) lanes of the new episode's road and return the first observation."""
         self.lanes = LaneCache(env.road.network, self.config.lane_sample_spacing, self.config.tile_size)
         self.frames.clear()
+        self._objects: tuple | None = None
+        self._objects_alive: tuple = ()
         self._ids = {}
         self._alive = []
         self._dt = 1.0 / float(env.config["policy_frequency"])
@@ -348,15 +390,24 @@ class ObservationBuilder:
         )
         others = [v for v in env.road.vehicles if v is not ego]
         states, sizes = _vehicle_states(others)
-        ids = np.array([self._vehicle_id(v) for v in others], dtype=np.int64)
-        obstacles, obstacle_sizes = _vehicle_states([o for o in env.road.objects if getattr(o, "solid", True)])
-        boxes = np.concatenate((states, obstacles)) if len(obstacles) else states
-        box_sizes = np.concatenate((sizes, obstacle_sizes)) if len(obstacles) else sizes
-        local = self._FOOT_U[None, :, :] * box_sizes[:, None, :]  # [n, F, 2] vehicle frame (m)
-        ch, sh = np.cos(boxes[:, 2])[:, None], np.sin(boxes[:, 2])[:, None]
-        footprints = np.empty(local.shape)
-        footprints[..., 0] = boxes[:, 0:1] + local[..., 0] * ch - local[..., 1] * sh
-        footprints[..., 1] = boxes[:, 1:2] + local[..., 0] * sh + local[..., 1] * ch
+        id_list = [self._vehicle_id(v) for v in others]
+        ids = np.array(id_list, dtype=np.int64)
+        footprint_x, footprint_y = self._footprints(states, sizes)
+        # static objects never move (highway-env steps vehicles only): their states and footprints are cached
+        solid = tuple(o for o in env.road.objects if getattr(o, "solid", True))
+        if solid:
+            key = tuple(map(id, solid))
+            if self._objects is None or self._objects[0] != key:
+                self._objects_alive = solid  # keep them alive: their id() identifies them
+                o_states, o_sizes = _vehicle_states(list(solid))
+                self._objects = (key, o_states, o_sizes, *self._footprints(o_states, o_sizes))
+            _, obstacles, obstacle_sizes, o_x, o_y = self._objects
+            footprint_x = np.concatenate((footprint_x, o_x))
+            footprint_y = np.concatenate((footprint_y, o_y))
+            velocity = np.concatenate((states[:, 3:5], obstacles[:, 3:5]))
+        else:
+            obstacles, obstacle_sizes = np.zeros((0, 5)), np.zeros((0, 2))
+            velocity = states[:, 3:5]
         return _Frame(
             ego=ego_state,
             ego_features=ego_features,
@@ -365,10 +416,18 @@ class ObservationBuilder:
             sizes=sizes,
             obstacles=obstacles,
             obstacle_sizes=obstacle_sizes,
-            row_of={int(i): r for r, i in enumerate(ids)},
-            footprints=footprints,
-            footprint_velocity=boxes[:, 3:5],
+            row_of=dict(zip(id_list, range(len(id_list)))),
+            footprint_x=footprint_x,
+            footprint_y=footprint_y,
+            footprint_velocity=velocity,
         )
+
+    def _footprints(self, boxes: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World x, y [n, F] of the footprint points of boxes [n, >=3] (x, y, heading) of sizes [n, 2] (m)."""
+        lx = sizes[:, 0:1] * self._FOOT_UX  # [n, F] vehicle frame (m)
+        ly = sizes[:, 1:2] * self._FOOT_UY
+        ch, sh = np.cos(boxes[:, 2:3]), np.sin(boxes[:, 2:3])
+        return boxes[:, 0:1] + lx * ch - ly * sh, boxes[:, 1:2] + lx * sh + ly * ch
 
     # ------------------------------------------------------------------ the observation
     def _observe(self, env: Any) -> dict[str, np.ndarray]:
@@ -379,19 +438,20 @@ class ObservationBuilder:
         out["ego"] = self._ego(frame)
         agents, agents_world, agent_ids = self._agents(frame)
         out["agents"], out["agents_world"], out["agent_ids"] = agents, agents_world, agent_ids
-        near = self.lanes.near(frame.origin, c.map_radius)
+        near, near_d2 = self.lanes.near_d2(frame.origin, c.map_radius)
         out["bev"] = self._bev(frame, near)
-        out["map"] = self._map(frame, near)
+        out["map"] = self._map(frame, near, near_d2)
         command = np.zeros(N_COMMANDS, dtype=np.float32)
         command[self.command] = 1.0
         out["nav"] = {"command": command, "ref_points": self._ref_points(env, frame)}
-        out["ego_world"] = np.array([now.ego[0], now.ego[1], wrap_to_pi(now.ego[2])], dtype=np.float32)
+        out["ego_world"] = np.array([now.ego[0], now.ego[1], (now.ego[2] + np.pi) % (2 * np.pi) - np.pi], dtype=np.float32)
         return out
 
     def _ego(self, frame: EgoFrame) -> np.ndarray:
         rows = []
+        two_pi, pi, heading = 2 * np.pi, np.pi, frame.heading
         for f in self.frames:
-            rel = float(frame.headings(f.ego[2]))
+            rel = -(((float(f.ego[2]) - heading) + pi) % two_pi - pi)
             speed, yaw_rate, accel, lateral = f.ego_features
             rows.append((speed, math.cos(rel), math.sin(rel), yaw_rate, accel, lateral))
         return np.asarray(rows, dtype=np.float32)
@@ -412,29 +472,39 @@ class ObservationBuilder:
         agent_ids[:n] = slot_ids
         agents_world[:n, :2] = now.states[order, :2]
         agents_world[:n, 2] = wrap_to_pi(now.states[order, 2])
-        # all frames at once: rows of the slot vehicles in every frame
-        ids = np.concatenate([f.ids for f in self.frames])
-        states = np.concatenate([f.states for f in self.frames])
-        t_of = np.repeat(np.arange(T), [len(f.ids) for f in self.frames])
-        sorter = np.argsort(slot_ids)
-        pos = np.clip(np.searchsorted(slot_ids, ids, sorter=sorter), 0, n - 1)
-        hit = slot_ids[sorter[pos]] == ids
-        slot, t, st = sorter[pos[hit]], t_of[hit], states[hit]
-        rel = frame.headings(st[:, 2])
-        agents[slot, t, 0] = 1.0
-        agents[slot, t, 1:3] = _clip(frame.points(st[:, :2]), POSITION_CLIP)
-        agents[slot, t, 3:5] = _clip(frame.vectors(st[:, 3:5]), VELOCITY_CLIP)
-        agents[slot, t, 5] = np.cos(rel)
-        agents[slot, t, 6] = np.sin(rel)
+        # all frames at once: rows of the slot vehicles in every frame (python dict look-ups, K x T of them)
+        slots, times, rows, base = [], [], [], 0
+        keys = slot_ids.tolist()
+        for t, f in enumerate(self.frames):
+            row_of = f.row_of
+            for k, vid in enumerate(keys):
+                r = row_of.get(vid)
+                if r is not None:
+                    slots.append(k)
+                    times.append(t)
+                    rows.append(base + r)
+            base += len(f.ids)
+        states = np.concatenate([f.states for f in self.frames])[rows]  # [n_hit, 5]
+        feats = np.empty((len(rows), AGENT_FEATURES))
+        feats[:, 0] = 1.0
+        feats[:, 1:3] = _clip(frame.points(states[:, :2]), POSITION_CLIP)
+        feats[:, 3:5] = _clip(frame.vectors(states[:, 3:5]), VELOCITY_CLIP)
+        rel = frame.headings(states[:, 2])
+        feats[:, 5] = np.cos(rel)
+        feats[:, 6] = np.sin(rel)
+        agents[slots, times] = feats
         return agents, agents_world, agent_ids
 
-    def _cells(self, ego_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ego-frame points [n, 2] -> (flat cell index row * W + col, inside) of the BEV grid."""
+    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ego-frame x, y [n] -> (flat cell index row * W + col, inside) of the BEV grid."""
         c = self.config
-        row = np.floor((ego_xy[:, 0] - c.bev_x_range[0]) * (1.0 / self.cell_x)).astype(np.int64)
-        col = np.floor((c.bev_y_range[0] - ego_xy[:, 1]) * (1.0 / self.cell_y)).astype(np.int64)
-        inside = (row >= 0) & (row < c.bev_rows) & (col >= 0) & (col < c.bev_cols)
-        return row * c.bev_cols + col, inside
+        row = np.floor((x - c.bev_x_range[0]) * (1.0 / self.cell_x)).astype(np.int64)
+        col = np.floor((c.bev_y_range[0] - y) * (1.0 / self.cell_y)).astype(np.int64)
+        # negative cells become huge unsigned numbers: one comparison per axis
+        inside = (row.view(np.uint64) < c.bev_rows) & (col.view(np.uint64) < c.bev_cols)
+        row *= c.bev_cols
+        row += col
+        return row, inside
 
     def _bev(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
         c = self.config
@@ -444,59 +514,79 @@ class ObservationBuilder:
         # frame drawn in the current ego frame has the same drivable area).
         if len(near):
             # only the samples whose stamps can reach the window (half a lane width + 1 m margin)
-            centre = frame.points(self.lanes.xy[near])
-            margin = 0.5 * self.lanes.widths[self.lanes.lane_of[near]] + 1.0
+            lanes = self.lanes
+            cx, cy = frame.xy(lanes.x[near], lanes.y[near])
+            margin = lanes.margin[near]
             in_window = (
-                (centre[:, 0] >= c.bev_x_range[0] - margin) & (centre[:, 0] <= c.bev_x_range[1] + margin)
-                & (centre[:, 1] <= c.bev_y_range[0] + margin) & (centre[:, 1] >= c.bev_y_range[1] - margin)
+                (cx >= c.bev_x_range[0] - margin) & (cx <= c.bev_x_range[1] + margin)
+                & (cy <= c.bev_y_range[0] + margin) & (cy >= c.bev_y_range[1] - margin)
             )
-            cell, inside = self._cells(frame.points(self.lanes.stamps[near[in_window]].reshape(-1, 2)))
+            chosen = near[in_window]
+            cell, inside = self._cells(*frame.xy(lanes.stamp_x[chosen].ravel(), lanes.stamp_y[chosen].ravel()))
             drivable = np.zeros(H * W, dtype=np.float32)
             drivable[cell[inside]] = 1.0
             bev[:, 3] = drivable.reshape(H, W)
         # Channels 0-2: footprints (cached per frame in world coordinates) of all frames, in one pass.
-        counts = [len(f.footprints) for f in self.frames]
+        counts = [len(f.footprint_x) for f in self.frames]
         if not sum(counts):
             return bev
-        world = np.concatenate([f.footprints for f in self.frames])  # [n, F, 2]
+        world_x = np.concatenate([f.footprint_x for f in self.frames])  # [n, F]
+        world_y = np.concatenate([f.footprint_y for f in self.frames])
         velocity = np.concatenate([f.footprint_velocity for f in self.frames])  # [n, 2]
-        t_of = np.repeat(np.arange(T), counts)
-        n_foot = world.shape[1]
-        cell, inside = self._cells(frame.points(world.reshape(-1, 2)))
+        n_foot = world_x.shape[1]
+        cell, inside = self._cells(*frame.xy(world_x.ravel(), world_y.ravel()))
         rel_v = _clip(frame.vectors(velocity - self.frames[-1].ego[3:5]) * (1.0 / c.bev_velocity_scale), 1.0)
-        owner = np.repeat(np.arange(len(world)), n_foot)[inside]
-        flat = t_of[owner] * (BEV_CHANNELS * H * W) + cell[inside]  # channel 0 of frame t
+        hit = np.flatnonzero(inside)
+        owner = hit // n_foot  # the box of each footprint point inside the grid
+        flat = cell[hit]
+        flat += np.repeat(self._frame_base[: len(counts)], counts)[owner]  # channel 0 of the box's frame
+        rel_v = rel_v[owner].T
         out = bev.reshape(-1)
         out[flat] = 1.0
-        out[flat + H * W] = rel_v[owner, 0]
-        out[flat + 2 * H * W] = rel_v[owner, 1]
+        flat += H * W
+        out[flat] = rel_v[0]
+        flat += H * W
+        out[flat] = rel_v[1]
         return bev
 
-    def _map(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
+    def _map(self, frame: EgoFrame, near: np.ndarray, near_d2: np.ndarray) -> np.ndarray:
+        """`near`: sample indices within the map radius, `near_d2`: their squared distances to the ego [m²]."""
         c = self.config
         out = np.zeros((c.map_lanes, c.map_points, MAP_FEATURES), dtype=np.float32)
-        if not len(near):
+        n = len(near)
+        if not n:
             return out
         lanes = self.lanes
-        d = lanes.xy[near] - frame.origin
-        order = near[np.argsort((d * d).sum(-1), kind="stable")]
-        lane_ids, first = np.unique(lanes.lane_of[order], return_index=True)
-        rank = np.argsort(first)[: c.map_lanes]
-        lane = lane_ids[rank]  # [m] nearest lanes, nearest first
-        sample = order[first[rank]]  # [m] each lane's sample nearest to the ego
+        order = near[np.argsort(near_d2, kind="stable")]
+        # per lane, the rank (in `order`) of its nearest sample; n where the lane has none nearby
+        first = np.full(len(lanes.lanes), n, dtype=np.int64)
+        np.minimum.at(first, lanes.lane_of[order], self._arange(n))
+        lane = np.argsort(first, kind="stable")[: c.map_lanes]
+        lane = lane[first[lane] < n]  # [m] nearest lanes, nearest first
+        sample = order[first[lane]]  # [m] each lane's sample nearest to the ego
         m = len(lane)
-        s = lanes.s[sample][:, None] + self.map_offsets[None, :]  # [m, P] m along each lane
-        valid = (s >= -1e-6) & (s <= lanes.lengths[lane][:, None] + 1e-6)
-        n_samples = (lanes.offsets[lane + 1] - lanes.offsets[lane])[:, None]
-        k = np.clip(np.rint(s / lanes.spacing).astype(np.int64), 0, n_samples - 1) + lanes.offsets[lane][:, None]
-        xy = _clip(frame.points(lanes.xy[k]), POSITION_CLIP)  # [m, P, 2]
+        s = lanes.s[sample][:, None] + self.map_offsets  # [m, P] m along each lane
+        valid = (s >= -1e-6) & (s <= lanes.length_hi[lane][:, None])
+        k = np.rint(s / lanes.spacing).astype(np.int64)
+        np.minimum(k, (lanes.n_samples[lane] - 1)[:, None], out=k)
+        np.maximum(k, 0, out=k)
+        k += lanes.offsets[lane][:, None]
         rel = frame.headings(lanes.heading[k])
-        v = valid.astype(np.float32)
-        out[:m, :, 0] = v
-        out[:m, :, 1:3] = xy * v[..., None]
-        out[:m, :, 3] = np.cos(rel) * v
-        out[:m, :, 4] = np.sin(rel) * v
+        feats = np.empty((m, c.map_points, MAP_FEATURES))
+        feats[..., 0] = 1.0
+        px, py = frame.xy(lanes.x[k], lanes.y[k])  # [m, P] each
+        feats[..., 1] = _clip(px, POSITION_CLIP)
+        feats[..., 2] = _clip(py, POSITION_CLIP)
+        feats[..., 3] = np.cos(rel)
+        feats[..., 4] = np.sin(rel)
+        feats *= valid[..., None]
+        out[:m] = feats
         return out
+
+    def _arange(self, n: int) -> np.ndarray:
+        if len(self._aranges) < n:
+            self._aranges = np.arange(max(n, 2 * len(self._aranges)), dtype=np.int64)
+        return self._aranges[:n]
 
     # ------------------------------------------------------------------ navigation
     def _initial_route(self, env: Any) -> list[tuple]:
