@@ -164,6 +164,7 @@ class _GroupPlan(NamedTuple):
     out_idx: torch.Tensor | None  # [Lq] slot holding query i
     k_idx: torch.Tensor | None  # [G·S] key gathered into each slot
     mask: torch.Tensor | None  # [G, r, S] bool, True = key j in C_i
+    bias: torch.Tensor | None  # [G, r, S] float, 0 where mask else -inf
 
 
 def _plan_from_sets(lq: int, lk: int, group_of_query: list[int], keys_of_group: list[list[int]],
@@ -188,7 +189,8 @@ def _plan_from_sets(lq: int, lk: int, group_of_query: list[int], keys_of_group: 
     plain_q = len(q_idx) == lq and bool((q_idx_t == torch.arange(lq)).all())
     plain_k = len(k_idx) == lk and bool((k_idx_t == torch.arange(lk)).all())
     return _GroupPlan(g_count, r, span, None if plain_q else q_idx_t, None if plain_q else out_idx_t,
-                      None if plain_k else k_idx_t, None if bool(mask.all()) else mask)
+                      None if plain_k else k_idx_t, None if bool(mask.all()) else mask,
+                      None if bool(mask.all()) else torch.zeros(mask.shape).masked_fill_(~mask, float("-inf")))
 
 
 @functools.lru_cache(maxsize=256)
@@ -198,7 +200,16 @@ def _block_plan(lq: int, lk: int, m: int) -> _GroupPlan:
     blk = (centres // m).tolist()
     nb = -(-lk // m)
     keys = [list(range(b * m, min((b + 1) * m, lk))) for b in range(nb)]
-    return _plan_from_sets(lq, lk, blk, keys, lambda i, j: j // m == centres[i] // m)
+    allowed = lambda i, j: j // m == centres[i] // m  # noqa: E731
+    if lq >= 8 and max(blk.count(b) for b in set(blk)) < 4:
+        # under 4 queries per key block (e.g. 16 queries on 9 blocks): the per-block matrices are so
+        # small that CPU bmm overhead dominates; use chunks of 4 consecutive queries attending to
+        # the union of their blocks instead, restricted to the exact block by the mask
+        chunk = [i // 4 for i in range(lq)]
+        keys = [list(range(blk[g * 4] * m, min(lk, (blk[min(lq, g * 4 + 4) - 1] + 1) * m)))
+                for g in range(-(-lq // 4))]
+        return _plan_from_sets(lq, lk, chunk, keys, allowed)
+    return _plan_from_sets(lq, lk, blk, keys, allowed)
 
 
 @functools.lru_cache(maxsize=256)
@@ -207,7 +218,8 @@ def _sliding_plan(lq: int, lk: int, w: int) -> _GroupPlan:
     # their bands (Longformer-style chunked band), the exact band is restored by the mask
     centres = _centres_cpu(lq, lk)
     c = centres.tolist()
-    r = max(1, min(lq, math.ceil((2 * w + 1) * lq / lk)))
+    # chunks of at least 8 queries: fewer, larger matrices (tiny-matrix bmm overhead dominates here)
+    r = max(1, min(lq, max(8, math.ceil((2 * w + 1) * lq / lk))))
     chunk = [i // r for i in range(lq)]
     keys = []
     for g in range(-(-lq // r)):
@@ -225,6 +237,14 @@ def _softmax(x: torch.Tensor) -> torch.Tensor:
     return e / e.sum(-1, keepdim=True)
 
 
+def _pv(p: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    # P @ V for many tiny matrices ([.., r, S] @ [.., S, dh], r and S < 16): CPU bmm is ~2x faster
+    # as (Vᵀ Pᵀ)ᵀ with a contiguous Vᵀ (exactly the same sums, only the operand layout changes)
+    if p.shape[-2] <= 2 and p.shape[-1] < 16:
+        return torch.matmul(v.transpose(-1, -2).contiguous(), p.transpose(-1, -2)).transpose(-1, -2)
+    return torch.matmul(p, v)
+
+
 def _grouped_attention(q, k, v, plan: _GroupPlan, scale: float):
     bsz, heads, lq, dh = q.shape
     dev = q.device
@@ -234,9 +254,9 @@ def _grouped_attention(q, k, v, plan: _GroupPlan, scale: float):
     g, r, s = plan.groups, plan.rows, plan.span
     qg = qg.reshape(bsz, heads, g, r, dh) * scale
     scores = torch.matmul(qg, kg.reshape(bsz, heads, g, s, dh).transpose(-1, -2))  # [B,H,G,r,S]
-    if plan.mask is not None:
-        scores = scores.masked_fill(~plan.mask.to(dev), float("-inf"))
-    out = torch.matmul(_softmax(scores), vg.reshape(bsz, heads, g, s, dh)).reshape(bsz, heads, g * r, dh)
+    if plan.bias is not None:  # additive 0 / -inf: much cheaper than a broadcast masked_fill
+        scores = scores + plan.bias.to(device=dev, dtype=scores.dtype)
+    out = _pv(_softmax(scores), vg.reshape(bsz, heads, g, s, dh)).reshape(bsz, heads, g * r, dh)
     return out if plan.out_idx is None else out.index_select(2, plan.out_idx.to(dev))
 
 
@@ -248,8 +268,10 @@ def _topk_attention(q, k, v, topk: int, scale: float):
         return torch.matmul(_softmax(scores), v)
     full = scores.sum(1)  # [B,Lq,Lk]  Q_i·K_j over all heads
     kth = full.topk(topk, dim=-1, sorted=False).values.amin(-1, keepdim=True)  # [B,Lq,1]
-    scores = scores.masked_fill((full < kth).unsqueeze(1), float("-inf"))
-    return torch.matmul(_softmax(scores), v)
+    # keys below the k-th largest get -inf: an additive [B,1,Lq,Lk] bias (ties with the k-th stay in,
+    # as before) costs a tenth of a broadcast masked_fill over the heads
+    bias = torch.zeros_like(full).masked_fill_(full < kth, float("-inf"))
+    return torch.matmul(_softmax(scores + bias.unsqueeze(1)), v)
 
 
 def sparse_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, pattern: str, *,
