@@ -155,6 +155,12 @@ class EgoFrame:
         return -wrap_to_pi(np.asarray(heading) - self.heading)
 
 
+def _straight_lane() -> type:
+    from highway_env.road.lane import StraightLane
+
+    return StraightLane
+
+
 def _sample_lane(lane: Any, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Centre-line world positions [n, 2] (m) and headings [n] (rad) of `lane` at longitudinal `s` (m)."""
     from highway_env.road.lane import CircularLane, SineLane, StraightLane
@@ -377,7 +383,7 @@ class ObservationBuilder:
         if previous is None:
             yaw_rate, accel = 0.0, 0.0
         else:
-            yaw_rate = -float(wrap_to_pi(heading - previous.ego[2])) / self._dt  # positive = turning left
+            yaw_rate = -(((heading - float(previous.ego[2])) + math.pi) % (2 * math.pi) - math.pi) / self._dt  # + = left
             accel = (speed - float(previous.ego_features[0])) / self._dt
         lateral = -float(ego.lane.local_coordinates(ego.position)[1])  # highway-env's r is positive to the right
         ego_features = np.array(
@@ -634,6 +640,14 @@ class ObservationBuilder:
         index = tuple(getattr(ego, "target_lane_index", None) or ego.lane_index)
         lane = network.get_lane(index)
         s = float(lane.local_coordinates(ego.position)[0])
+        targets = s + self.ref_distances
+        if type(lane) is _straight_lane() and targets[-1] <= lane.length:
+            # all on the current straight lane (the common case): StraightLane.position, vectorised
+            out[:, 0] = 1.0
+            wx, wy = frame.xy(lane.start[0] + targets * lane.direction[0], lane.start[1] + targets * lane.direction[1])
+            out[:, 1] = _clip(wx, POSITION_CLIP)
+            out[:, 2] = _clip(wy, POSITION_CLIP)
+            return out
         world = []
         for distance in self.ref_distances:
             target = s + distance
