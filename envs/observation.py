@@ -30,7 +30,8 @@ Fields (float32, shapes with the default `ObservationConfig`):
   step), lateral offset from the lane centre m in [-10, 10] (positive = left of centre)].
 - `nav`: `command` [4] one-hot (0 follow lane, 1 turn left, 2 turn right, 3 go straight — decided by the
   heading change between the ego's lane and the end of its planned route; routes only exist in the
-  intersection and roundabout); `ref_points` [R=5, 3]: [valid {0, 1}, x m, y m] on the route ahead at
+  intersection and roundabout; in the exit scenario envs.make's wrapper sets it per step: 2 "turn right"
+  while the exit is near ahead and the ego is not in the exit lane yet); `ref_points` [R=5, 3]: [valid {0, 1}, x m, y m] on the route ahead at
   10, 20, ..., 50 m (following the ego's target lane, then its planned route), clipped to [-100, 100] m.
 
 Besides the observation, `build` returns world-frame facts the episode bookkeeping needs:
@@ -224,6 +225,7 @@ class LaneCache:
         self.stamp_y = np.ascontiguousarray(self.stamps[..., 1])
         # how far a sample's stamps reach from its centre, + 1 m margin (BEV window pre-filter) [N] m
         self.margin = 0.5 * self.widths[self.lane_of] + 1.0
+        self.max_margin = float(self.margin.max()) if len(self.margin) else 1.0
         self.n_samples = np.diff(self.offsets)  # [L]
         self.length_hi = self.lengths + 1e-6  # [L] m, last valid s of each lane (map points)
         tiles = np.floor(self.xy / tile_size).astype(np.int64)
@@ -504,8 +506,13 @@ class ObservationBuilder:
     def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ego-frame x, y [n] -> (flat cell index row * W + col, inside) of the BEV grid."""
         c = self.config
-        row = np.floor((x - c.bev_x_range[0]) * (1.0 / self.cell_x)).astype(np.int64)
-        col = np.floor((c.bev_y_range[0] - y) * (1.0 / self.cell_y)).astype(np.int64)
+        row = x - c.bev_x_range[0]
+        row *= 1.0 / self.cell_x
+        row = np.floor(row, out=row).astype(np.int64)
+        col = c.bev_y_range[0] - y
+        if self.cell_y != 1.0:  # (x * 1.0 is x: skip the no-op multiply of the default 1 m columns)
+            col *= 1.0 / self.cell_y
+        col = np.floor(col, out=col).astype(np.int64)
         # negative cells become huge unsigned numbers: one comparison per axis
         inside = (row.view(np.uint64) < c.bev_rows) & (col.view(np.uint64) < c.bev_cols)
         row *= c.bev_cols
@@ -521,8 +528,9 @@ class ObservationBuilder:
         if len(near):
             # only the samples whose stamps can reach the window (half a lane width + 1 m margin)
             lanes = self.lanes
+            # (a superset is harmless: stamps outside the grid are dropped by `_cells`; one margin for all lanes)
             cx, cy = frame.xy(lanes.x[near], lanes.y[near])
-            margin = lanes.margin[near]
+            margin = lanes.max_margin
             in_window = (
                 (cx >= c.bev_x_range[0] - margin) & (cx <= c.bev_x_range[1] + margin)
                 & (cy <= c.bev_y_range[0] + margin) & (cy >= c.bev_y_range[1] - margin)
