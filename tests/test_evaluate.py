@@ -239,3 +239,14 @@ def test_checkpoint_labels_stay_apart():
 
     assert _unique_labels(["runs/a/best.pt", "runs/b/best.pt"]) == ["a/best.pt", "b/best.pt"]
     assert _unique_labels(["x/best.pt", "x/best.pt"]) == ["x/best.pt", "x/best.pt #2"]
+
+
+def test_labels_name_the_checkpoints_and_are_checked(checkpoint, capsys):
+    from types import SimpleNamespace
+
+    from trainers.evaluate import _policies_from_args
+
+    args = SimpleNamespace(policy=None, demonstrator_kind="rule", checkpoint=[str(checkpoint)] * 2, labels=["bc", "bc+ppo"])
+    assert [p.label for p in _policies_from_args(args)] == ["bc", "bc+ppo"]
+    code = main(["--checkpoint", str(checkpoint), str(checkpoint), "--labels", "bc", "--no-progress"])
+    _one_line_error(capsys, code, "--labels gives 1 names for 2 checkpoints")

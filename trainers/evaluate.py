@@ -807,6 +807,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Closed-loop evaluation of expertad checkpoints (and the demonstrator) in highway-env.",
     )
     ap.add_argument("--checkpoint", nargs="+", default=[], metavar="CKPT", help="checkpoint file(s) to evaluate")
+    ap.add_argument("--labels", nargs="+", default=[], metavar="NAME",
+                    help="names for the checkpoints in the tables, one per --checkpoint (default: their paths)")
     ap.add_argument("--policy", choices=["demonstrator"], default=None,
                     help="also (or only) evaluate the demonstrator, listed first (the baseline of the paired tests)")
     ap.add_argument("--demonstrator-kind", choices=["rule", "lookahead"], default="rule")
@@ -841,8 +843,13 @@ def _policies_from_args(args) -> list[PolicySpec]:
     if args.policy == "demonstrator":
         policies.append(PolicySpec(f"demonstrator({args.demonstrator_kind})", "demonstrator",
                                    demonstrator=args.demonstrator_kind))
-    labels = [str(p) for p in args.checkpoint]
-    for path, label in zip(args.checkpoint, _unique_labels(labels)):
+    if args.labels and len(args.labels) != len(args.checkpoint):
+        raise EvalInputError(f"--labels gives {len(args.labels)} names for {len(args.checkpoint)} checkpoints; "
+                             "expected one name per checkpoint")
+    labels = list(args.labels) if args.labels else _unique_labels([str(p) for p in args.checkpoint])
+    if len(set(labels)) != len(labels):
+        raise EvalInputError(f"--labels must be distinct, got {labels}")
+    for path, label in zip(args.checkpoint, labels):
         policies.append(PolicySpec(label, "checkpoint", path=str(path)))
     return policies
 
