@@ -6,8 +6,9 @@ Every definition follows DESIGN.md, "Metrics (one definition everywhere)":
 - success rate: share of episodes with no crash, still on the road at the end, that reach the
   scenario's goal (arrival where the scenario has one, else the full episode duration).
 - route completion (RC): furthest progress along the route where the scenario has a route end
-  (goal kinds "arrival" and "exit"), else steps survived over the episode limit (1 when the env
-  itself ended the episode without a crash, e.g. merge-v0 past the merge section); averaged.
+  (every goal kind but "duration": "arrival", "exit", "pass" — the env's `route_progress` fact), else
+  steps survived over the episode limit (1 when the env's `arrived` fact says the episode reached its
+  time limit without a crash); averaged.
 - driving score (DS): per episode RC x 0.60^vehicle_collisions x 0.65^offroad_events, averaged
   (CARLA leaderboard penalties).
 - mean speed [m/s], mean return, share of steps with time-to-collision < 1.5 s, mean |jerk| [m/s^3].
