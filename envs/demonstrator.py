@@ -87,7 +87,7 @@ SCENARIO_PARAMS: dict[str, DriverParams] = {
     "highway-dense": DriverParams(),
     "emergency-brake": DriverParams(),
     "merge": DriverParams(),
-    "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0),
+    "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0, max_braking_imposed=5.0),
     "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5),
     "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5,
                                sibling_lanes=True),
@@ -211,9 +211,12 @@ class RuleDemonstrator:
 
         lateral: list[tuple[float, int]] = []
         if self.scenario.lane_changes and p.lateral:
+            to_exit = bool(p.exit_lane_bias) and self._lanes_to_exit(env) > 0
             for action, delta in ((LANE_LEFT, -1), (LANE_RIGHT, +1)):
                 if action not in avail or ego.lane_index != ego.target_lane_index:
                     continue
+                if to_exit and delta < 0:
+                    continue  # heading for the exit: never move away from it (only as a last resort, below)
                 side = (lane_idx[0], lane_idx[1], lane_idx[2] + delta)
                 try:
                     env.road.network.get_lane(side)
@@ -241,12 +244,13 @@ class RuleDemonstrator:
         lateral.sort(reverse=True)
 
         if p.exit_lane_bias and self._lanes_to_exit(env) > 0:
-            # Heading for the exit through slower right lanes: hold the middle set speed (fast
-            # enough to reach the exit in time, slow enough to find gaps on the right).
-            middle = (len(ego.target_speeds) - 1) // 2
-            if ego.speed_index > middle:
+            # Heading for the exit through slower right lanes: cruise at the second-highest set speed
+            # (fast enough to reach the exit in time, slow enough to find gaps on the right), below
+            # it where IDM has to follow a slower leader.
+            cruise = len(ego.target_speeds) - 2
+            if ego.speed_index > cruise or acc_here < p.slower_threshold:
                 longitudinal = [SLOWER, IDLE, FASTER]
-            elif ego.speed_index < middle and acc_here > p.faster_threshold:
+            elif ego.speed_index < cruise and acc_here > p.faster_threshold:
                 longitudinal = [FASTER, IDLE, SLOWER]
             else:
                 longitudinal = [IDLE, SLOWER, FASTER]

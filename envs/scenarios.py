@@ -134,7 +134,14 @@ SCENARIOS: dict[str, Scenario] = {
     "two-way": Scenario(
         name="two-way",
         env_id="two-way-v0",
-        config={"action": _action(), "policy_frequency": POLICY_FREQUENCY, "simulation_frequency": 5, "duration": 20},
+        # Set speeds down to 10 m/s: the other vehicles keep to the lanes' 20 m/s limit (and brake below it in
+        # platoons), so with the default lowest set speed of 20 m/s the ego could never follow and wait for a gap.
+        config={
+            "action": _action([10, 15, 20, 25, 30]),
+            "policy_frequency": POLICY_FREQUENCY,
+            "simulation_frequency": 5,
+            "duration": 20,
+        },
         skill="overtake",
         goal="overtake slower traffic using the oncoming lane without a head-on crash",
         goal_kind="duration",
