@@ -88,7 +88,7 @@ SCENARIO_PARAMS: dict[str, DriverParams] = {
     "emergency-brake": DriverParams(),
     "merge": DriverParams(),
     "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0, max_braking_imposed=5.0),
-    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5),
+    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5, margin_lat0=0.6),
     "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5,
                                sibling_lanes=True),
     "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
