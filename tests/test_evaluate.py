@@ -250,3 +250,17 @@ def test_labels_name_the_checkpoints_and_are_checked(checkpoint, capsys):
     assert [p.label for p in _policies_from_args(args)] == ["bc", "bc+ppo"]
     code = main(["--checkpoint", str(checkpoint), str(checkpoint), "--labels", "bc", "--no-progress"])
     _one_line_error(capsys, code, "--labels gives 1 names for 2 checkpoints")
+
+
+def test_policy_cache_reloads_a_checkpoint_overwritten_in_place(tmp_path):
+    import os
+
+    from trainers.evaluate import load_checkpoint_policy
+
+    path = _save_small_policy(tmp_path / "last.pt")
+    first, _ = load_checkpoint_policy(str(path), None)
+    assert load_checkpoint_policy(str(path), None)[0] is first  # cached
+    _save_small_policy(path)  # training writes last.pt again
+    stat = os.stat(path)
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))
+    assert load_checkpoint_policy(str(path), None)[0] is not first

@@ -182,19 +182,26 @@ def ego_frame_to_world(points, ego_world) -> list[tuple[float, float]]:
     return [(x0 + c * px + s * py, y0 + s * px - c * py) for px, py in points]
 
 
-# Per-process caches: a worker rebuilds each policy once, not once per episode.
-_POLICY_CACHE: dict[str, Any] = {}
+# Per-process caches: a worker rebuilds each policy once, not once per episode. Keyed on the
+# file's identity too, so a checkpoint overwritten in place (last.pt during training) is reloaded.
+_POLICY_CACHE: dict[tuple[str, int, int], Any] = {}
+
+
+def _cache_key(path: str) -> tuple[str, int, int]:
+    stat = os.stat(path)
+    return (os.path.abspath(path), stat.st_mtime_ns, stat.st_size)
 
 
 def load_checkpoint_policy(path: str, env):
     """(actor, meta) for a checkpoint; cached per process."""
-    if path not in _POLICY_CACHE:
+    key = _cache_key(path)
+    if key not in _POLICY_CACHE:
         from policies import load_policy
 
         actor, _critic, meta = load_policy(path, env)
         actor.eval()
-        _POLICY_CACHE[path] = (actor, meta)
-    return _POLICY_CACHE[path]
+        _POLICY_CACHE[key] = (actor, meta)
+    return _POLICY_CACHE[key]
 
 
 def _to_list(value) -> list[float]:
@@ -758,7 +765,7 @@ def evaluate_dataset(policies: Sequence[PolicySpec], directory: str, split: str 
                            "policies": {}}
     exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
     for policy in policies:
-        actor, _meta = _POLICY_CACHE[policy.path]
+        actor, _meta = load_checkpoint_policy(policy.path, None)  # validated (and cached) up front
         metrics = OpenLoopMetrics()
         with torch.no_grad(), set_exploration_type(exploration):
             for start in range(0, data.batch_size[0], batch_size):
