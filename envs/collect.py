@@ -3,9 +3,14 @@
 expertad-collect --scenario highway,merge --episodes 100 --seed 0 --out data/demo [--workers 2]
                  [--demonstrator rule|lookahead] [--force]
 
-Episode i of scenario j uses env seed `seed + i` (the same seeds for every scenario); the episodes
-of all scenarios are split into contiguous seed ranges, one per worker process (spawned, one
-torch thread each). Everything is written to a temporary folder and renamed at the end.
+Episode i of scenario j uses env seed `seed + i` (the same seeds for every scenario). With several
+workers (spawned processes, one torch thread each) the episodes are handed out one at a time,
+interleaved across scenarios, to whichever worker is free, so every worker stays busy and the
+progress bar moves with each finished episode; the results are put back in (scenario, seed) order,
+so the dataset does not depend on the number of workers. Workers send episodes back as plain
+numpy arrays (pickled through the pool's pipe), never as torch tensors: torch shares tensors between
+processes through file descriptors, and a long collection would run out of them. Everything is
+written to a temporary folder and renamed at the end.
 """
 
 from __future__ import annotations
@@ -15,8 +20,9 @@ import multiprocessing as mp
 import sys
 from typing import Any
 
+import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
 from envs.dataset import DatasetError, prepare_out, write_dataset
@@ -46,36 +52,79 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
-def _job(args: tuple[str, int, str]) -> tuple[str, int, TensorDictBase]:
-    scenario, seed, demonstrator = args
-    return scenario, seed, collect_episode(scenario, seed, demonstrator)
+# An episode as it crosses a process boundary: (batch size, [(key, array), ...]), plain numpy only.
+PackedEpisode = tuple[tuple[int, ...], list[tuple[tuple[str, ...], np.ndarray]]]
+
+
+def pack_episode(td: TensorDictBase) -> PackedEpisode:
+    """`td` as numpy copies of its leaves (nothing that torch would share through a file descriptor)."""
+    leaves = []
+    for key, value in td.items(include_nested=True, leaves_only=True):
+        if not isinstance(value, torch.Tensor):
+            raise TypeError(f"episode field {key!r} is a {type(value).__name__}, not a tensor")
+        leaves.append((key if isinstance(key, tuple) else (key,), value.detach().cpu().numpy().copy()))
+    return tuple(td.batch_size), leaves
+
+
+def unpack_episode(packed: PackedEpisode) -> TensorDict:
+    batch_size, leaves = packed
+    td = TensorDict({}, batch_size=list(batch_size))
+    for key, array in leaves:
+        td.set(key, torch.from_numpy(array))
+    return td
+
+
+def _job(args: tuple[int, str, int, str]) -> tuple[int, str, int, PackedEpisode]:
+    index, scenario, seed, demonstrator = args
+    return index, scenario, seed, pack_episode(collect_episode(scenario, seed, demonstrator))
+
+
+def dispatch_order(jobs: list[tuple[str, int, str]]) -> list[int]:
+    """Job indices in the order they are handed to the workers: round-robin over the scenarios
+    (k-th episode of every scenario, then the (k+1)-th, ...), so no worker is left with one slow
+    scenario at the end."""
+    by_scenario: dict[str, list[int]] = {}
+    for i, (name, _, _) in enumerate(jobs):
+        by_scenario.setdefault(name, []).append(i)
+    order = []
+    for k in range(max((len(v) for v in by_scenario.values()), default=0)):
+        order.extend(v[k] for v in by_scenario.values() if k < len(v))
+    return order
 
 
 def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool = True, pool: Any = None) -> list:
-    """Run (scenario, seed, demonstrator) episode jobs in order; contiguous seed ranges, one per
-    worker (a spawned Pool, created here unless `pool` is given). Returns (scenario, seed, td)."""
-    results: list[tuple[str, int, TensorDictBase]] = []
+    """Run (scenario, seed, demonstrator) episode jobs; returns [(scenario, seed, td)] in the order of
+    `jobs`, whatever the number of workers. With workers > 1 (a spawned Pool, created here unless
+    `pool` is given) the jobs go out one at a time, interleaved over the scenarios (`dispatch_order`),
+    to whichever worker is free."""
+    done: dict[int, tuple[str, int, TensorDictBase]] = {}
     bar = tqdm(total=len(jobs), desc="collect", unit="ep", disable=not progress)
+    tasks = [(i, *jobs[i]) for i in dispatch_order(jobs)]
     try:
         if workers == 1 and pool is None:
-            for job in jobs:
-                results.append(_job(job))
-                bar.update()
+            results = map(_job, tasks)
+            own = False
         else:
-            chunk = -(-len(jobs) // workers)
             own = pool is None
             pool = pool or mp.get_context("spawn").Pool(workers, initializer=_worker_init)
-            try:
-                for res in pool.imap(_job, jobs, chunksize=chunk):
-                    results.append(res)
-                    bar.update()
-            finally:
-                if own:
-                    pool.close()
-                    pool.join()
+            results = pool.imap_unordered(_job, tasks, chunksize=1)
+        try:
+            for index, scenario, seed, packed in results:
+                done[index] = (scenario, seed, unpack_episode(packed))
+                bar.update()
+        except BaseException:
+            if own:
+                pool.terminate()  # an error or Ctrl-C: do not wait for the episodes still queued
+            raise
+        finally:
+            if own:
+                pool.close()
+                pool.join()
     finally:
         bar.close()
-    return results
+    if sorted(done) != list(range(len(jobs))):
+        raise RuntimeError(f"collection returned {len(done)} of {len(jobs)} episodes")
+    return [done[i] for i in range(len(jobs))]
 
 
 def collect(

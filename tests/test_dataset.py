@@ -176,3 +176,58 @@ def test_two_workers_collect_the_same_episodes(dataset, tmp_path):
     assert serial.batch_size == parallel.batch_size
     for key in ("action", "ego_world", "bev", ("next", "reward")):
         assert torch.equal(serial[key], parallel[key]), key
+
+
+def _leaves(obj):
+    if isinstance(obj, (tuple, list)):
+        for x in obj:
+            yield from _leaves(x)
+    else:
+        yield obj
+
+
+def test_worker_results_are_plain_numpy():
+    """What a worker sends back must not be a torch tensor (shared through one file descriptor each)."""
+    import numpy as np
+
+    from envs.collect import _job, collect_episode, unpack_episode
+
+    index, scenario, seed, packed = _job((7, "two-way", 3, "rule"))
+    assert (index, scenario, seed) == (7, "two-way", 3)
+    leaves = list(_leaves(packed))
+    assert not any(isinstance(x, torch.Tensor) for x in leaves)
+    assert any(isinstance(x, np.ndarray) for x in leaves)
+    td, ref = unpack_episode(packed), collect_episode("two-way", 3)
+    assert td.batch_size == ref.batch_size and set(td.keys(True, True)) == set(ref.keys(True, True))
+    for key in ref.keys(True, True):
+        assert td[key].dtype == ref[key].dtype and torch.equal(td[key], ref[key]), key
+
+
+def test_dispatch_interleaves_scenarios():
+    from envs.collect import dispatch_order
+
+    jobs = [("a", 0, "rule"), ("a", 1, "rule"), ("a", 2, "rule"), ("b", 0, "rule"), ("b", 1, "rule")]
+    assert dispatch_order(jobs) == [0, 3, 1, 4, 2]
+
+
+_FD_SCRIPT = """
+import resource, sys
+from envs.collect import run_jobs
+soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+resource.setrlimit(resource.RLIMIT_NOFILE, (min(128, hard), hard))
+jobs = [(name, s, "rule") for name in ("two-way", "merge") for s in range(5)]
+res = run_jobs(jobs, 2, progress=False)
+assert [(n, s) for n, s, _ in res] == [(n, s) for n, s, _ in jobs], res
+print("OK", sum(td.batch_size[0] for _, _, td in res))
+"""
+
+
+def test_two_workers_many_episodes_under_a_low_open_file_limit():
+    """Episodes through 2 workers with only 128 open files allowed (tensors sent back through the pool
+    keep one descriptor each in the parent: ~50 fields x 10 episodes would exceed it); results come
+    back in (scenario, seed) order."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _FD_SCRIPT], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and "OK" in r.stdout, r.stderr[-2000:]

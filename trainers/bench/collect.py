@@ -3,7 +3,7 @@
 expertad-bench collect [--scenario highway] [--episodes 6] [--repeats 2] [--cold]
 
 Measures the collection loop of `expertad-collect` (`envs.collect.run_jobs`: demonstrator
-episodes through `make_env(..., expert_labels=True)`, contiguous seed ranges per spawned worker).
+episodes through `make_env(..., expert_labels=True)`, episodes handed out one at a time to spawned workers).
 By default the workers are started and their envs built before timing (one warm-up episode per
 worker and setting), so the figure is the steady-state rate that matters for long collections;
 `--cold` times whole `collect()` calls instead (process start, imports and the dataset write
