@@ -30,7 +30,10 @@ class DemonstratorPolicy(TensorDictModuleBase):
                 f"{key!r} is not in the tensordict: build the env with make_env(..., expert_labels=True)"
             )
         action = tensordict.get(key)
-        if action.shape != tensordict.batch_size:  # a label stored as [*B, 1]: the action is [*B]
-            action = action.reshape(tensordict.batch_size)
+        if action.shape != tensordict.batch_size:
+            raise ValueError(
+                f"{key!r} has shape {list(action.shape)}, expected the batch shape {list(tensordict.batch_size)} "
+                "(one int64 scalar per state, docs/CONTRACTS.md)"
+            )
         tensordict.set(self.out_keys[0], action.clone())
         return tensordict

@@ -74,8 +74,10 @@ def test_bad_arguments():
 
 
 def test_policy_copies_expert_action():
-    td = TensorDict({"expert_action": torch.tensor([[3], [1]])}, batch_size=[2])
+    td = TensorDict({"expert_action": torch.tensor([3, 1])}, batch_size=[2])
     out = DemonstratorPolicy()(td)
-    assert out["action"].tolist() == [3, 1]
+    assert out["action"].tolist() == [3, 1] and out["action"].shape == (2,)
+    with pytest.raises(ValueError, match="expected the batch shape"):
+        DemonstratorPolicy()(TensorDict({"expert_action": torch.tensor([[3], [1]])}, batch_size=[2]))
     with pytest.raises(KeyError, match="expert_labels"):
         DemonstratorPolicy()(TensorDict({}, batch_size=[2]))

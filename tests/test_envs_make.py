@@ -242,6 +242,8 @@ def test_expert_labels_from_an_injected_demonstrator():
     demo = FixedDemonstrator()
     env = make_env("merge", seed=0, expert_labels=True, demonstrator=demo)
     check_env_specs(env, seed=0)
+    assert env.observation_spec["expert_action"].shape == ()  # a scalar like `action` (docs/CONTRACTS.md)
+    assert env.reset()["expert_action"].shape == ()
     rollout = env.rollout(4)
     assert rollout["expert_action"].dtype == torch.int64 and rollout["expert_action"].shape == (4,)
     assert set(rollout["expert_action"].tolist()) <= {SLOWER, IDLE}

@@ -338,7 +338,7 @@ def dagger_rollouts(actor, scenarios: Iterable[str], episodes: int, seed: int, m
                 finally:
                     env.close()
                 learner_action = roll["action"].reshape(-1).clone()
-                expert_action = roll["expert_action"].reshape(-1).long()
+                expert_action = roll["expert_action"].clone()  # int64 [T], one scalar per step
                 roll.set("action", expert_action)
                 roll = add_bc_targets(roll, ep_id)
                 same = learner_action == expert_action
