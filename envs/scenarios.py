@@ -149,8 +149,10 @@ SCENARIOS: dict[str, Scenario] = {
     "emergency-brake": Scenario(
         name="emergency-brake",
         env_id="highway-fast-v0",
+        # Set speeds down to 0 m/s: with highway-env's default 20/25/30 the ego can never slow below 20 m/s, so it
+        # cannot stop behind a lead that brakes to a standstill and crashes whenever the next lane is occupied.
         config={
-            "action": _action(),
+            "action": _action([0, 10, 20, 25, 30]),
             "policy_frequency": POLICY_FREQUENCY,
             "duration": 20,
             "vehicles_count": 15,

@@ -81,3 +81,16 @@ def test_policy_copies_expert_action():
         DemonstratorPolicy()(TensorDict({"expert_action": torch.tensor([[3], [1]])}, batch_size=[2]))
     with pytest.raises(KeyError, match="expert_labels"):
         DemonstratorPolicy()(TensorDict({}, batch_size=[2]))
+
+
+@pytest.mark.parametrize("seed", [22, 23])
+def test_emergency_brake_stops_behind_a_lead_that_stops(seed):
+    """Tuning seeds where the lead brakes to a standstill while the next lane is occupied: the ego has to be
+    able to brake (set speeds down to 0 m/s) instead of running into it at its 20 m/s floor."""
+    from envs.demonstrator_eval import run_episode
+
+    env = make_raw_env("emergency-brake")
+    assert min(env.unwrapped.config["action"]["target_speeds"]) == 0
+    res = run_episode(env, make_demonstrator("emergency-brake", seed=0), seed, lead_brake=True)
+    env.close()
+    assert res["crashed"] == 0.0, f"crashed on seed {seed}"
