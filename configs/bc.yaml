@@ -45,6 +45,7 @@ dagger:
   scenarios: ${data.default.scenarios}
   seed: 50000
   max_steps: 40         # per roll-out
+  repeat: 1             # each round's states enter the aggregate this many times (oversampling)
 
 logger:
   backend: csv          # csv | tensorboard | none

@@ -119,7 +119,9 @@ def train(cfg: DictConfig) -> dict:
         optimizer.load_state_dict(tensors["optimizer"])
         counters.update(meta["counters"])
         for r in range(int(counters["dagger_round"])):  # the aggregate as it was
-            train_data.add(torch.load(dagger_dir / f"round_{r}.pt", weights_only=False))
+            part = torch.load(dagger_dir / f"round_{r}.pt", weights_only=False)
+            for _ in range(int(cfg.dagger.repeat)):
+                train_data.add(part)
         set_rng_state(tensors["rng"])
         print(f"[bc] resumed {ckpt_dir / 'last.pt'} at epoch {counters['epoch']} step {counters['step_in_epoch']}")
 
@@ -153,8 +155,13 @@ def train(cfg: DictConfig) -> dict:
                                                   float(cfg.loss.gamma), first_episode_id=10_000_000 * (r + 1))
                 dagger_dir.mkdir(parents=True, exist_ok=True)
                 torch.save(part, dagger_dir / f"round_{r}.pt")
-                train_data.add(part)
+                for _ in range(int(cfg.dagger.repeat)):  # oversampling of the learner-visited states
+                    train_data.add(part)
                 counters["dagger_round"] = r + 1
+                # The aggregate changed: best.pt tracks the best validation loss since this round (the
+                # held-out logged episodes cannot see the closed-loop gain, so the pre-DAgger model
+                # would otherwise stay "best" for good).
+                counters["best_val_loss"] = math.inf
                 print(f"[bc] DAgger round {r}: {stats['transitions']} labelled states, learner collision rate "
                       f"{stats['collision_rate']:.1%}, agreement with the demonstrator {stats['expert_agreement']:.1%}")
                 if logger is not None:

@@ -100,6 +100,8 @@ def validate_bc_config(cfg) -> None:
             bad("dagger.epochs", "an integer >= 1")
         if integer("dagger.max_steps") < 1:
             bad("dagger.max_steps", "an integer >= 1")
+        if integer("dagger.repeat") < 1:
+            bad("dagger.repeat", "an integer >= 1")
         if not list(cfg.dagger.scenarios):
             bad("dagger.scenarios", "a non-empty list of scenario names")
         from envs.scenarios import get_scenario
