@@ -1,7 +1,7 @@
 """The README's main job: demo dataset -> behaviour cloning -> PPO fine-tuning -> evaluation report.
 
     python trainers/pipeline.py                       # the embedded default, a few minutes on 2 cores
-    python trainers/pipeline.py --out runs/quickstart --bc-epochs 8 --ppo-frames 2048 --eval-episodes 5
+    python trainers/pipeline.py --out runs/quickstart --bc-epochs 20 --ppo-frames 2048 --eval-episodes 5
 
 Each stage is the user-facing command itself (printed before it runs), so what the quick start
 does is exactly what a user would type: `expertad-collect`, `python trainers/bc.py`,
@@ -40,11 +40,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="runs/quickstart", help="folder for the dataset, runs and report")
     ap.add_argument("--scenarios", default="highway,merge", help="demo dataset scenarios")
-    ap.add_argument("--episodes", type=int, default=8, help="demo episodes per scenario")
+    ap.add_argument("--episodes", type=int, default=10, help="demo episodes per scenario")
     ap.add_argument("--seed", type=int, default=0, help="seed of every stage")
     ap.add_argument("--workers", type=int, default=2, help="processes for collection and evaluation")
-    ap.add_argument("--bc-epochs", type=int, default=8)
-    ap.add_argument("--ppo-frames", type=int, default=1024, help="PPO fine-tuning frames on highway")
+    ap.add_argument("--bc-epochs", type=int, default=20)
+    ap.add_argument("--ppo-frames", type=int, default=2048, help="PPO fine-tuning frames on highway")
     ap.add_argument("--eval-scenarios", default="highway,merge")
     ap.add_argument("--eval-episodes", type=int, default=4)
     args = ap.parse_args(argv)
