@@ -162,6 +162,18 @@ class ModelConfig:
     def replace(self, **changes: Any) -> "ModelConfig":
         return ModelConfig.from_dict({**self.to_dict(), **changes})
 
+    def obs_shapes(self) -> dict[Any, tuple[int, ...]]:
+        """Per-sample shape of every observation entry the model reads (docs/CONTRACTS.md)."""
+        return {
+            "bev": (self.history, self.bev_channels, self.bev_height, self.bev_width),
+            "agents": (self.num_agents, self.history, self.agent_features),
+            "map": (self.num_lanes, self.lane_points, self.lane_features),
+            "ego": (self.history, self.ego_features),
+            ("nav", "command"): (self.num_commands,),
+            ("nav", "ref_points"): (self.num_ref_points, self.ref_point_features),
+            "action_mask": (self.num_actions,),
+        }
+
     def expert_pattern(self, name: str) -> str:
         """Attention pattern of a named expert (dense when sparse attention is switched off)."""
         if not self.sparse_attention:

@@ -44,15 +44,7 @@ class _Base(nn.Module):
     # ------------------------------------------------------------------ input handling
     def _read(self, td) -> tuple[dict[str, torch.Tensor], torch.Size]:
         cfg = self.cfg
-        expected = {
-            "bev": (cfg.history, cfg.bev_channels, cfg.bev_height, cfg.bev_width),
-            "agents": (cfg.num_agents, cfg.history, cfg.agent_features),
-            "map": (cfg.num_lanes, cfg.lane_points, cfg.lane_features),
-            "ego": (cfg.history, cfg.ego_features),
-            ("nav", "command"): (cfg.num_commands,),
-            ("nav", "ref_points"): (cfg.num_ref_points, cfg.ref_point_features),
-            "action_mask": (cfg.num_actions,),
-        }
+        expected = cfg.obs_shapes()
         bev = td.get("bev", None)
         if bev is None:
             raise KeyError("observation has no 'bev' entry")

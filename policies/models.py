@@ -64,15 +64,7 @@ def config_obs_fields(obs_shapes: Mapping) -> dict[str, int]:
 
 def obs_shapes_of_config(cfg) -> dict:
     """Per-sample observation shapes a ModelConfig expects (keys as in policies.OBS_KEYS)."""
-    return {
-        "bev": (cfg.history, cfg.bev_channels, cfg.bev_height, cfg.bev_width),
-        "agents": (cfg.num_agents, cfg.history, cfg.agent_features),
-        "map": (cfg.num_lanes, cfg.lane_points, cfg.lane_features),
-        "ego": (cfg.history, cfg.ego_features),
-        ("nav", "command"): (cfg.num_commands,),
-        ("nav", "ref_points"): (cfg.num_ref_points, cfg.ref_point_features),
-        "action_mask": (cfg.num_actions,),
-    }
+    return cfg.obs_shapes()
 
 
 def model_config(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | None = None):
