@@ -271,7 +271,7 @@ def _topk_attention(q, k, v, topk: int, scale: float):
     # keys below the k-th largest get -inf: an additive [B,1,Lq,Lk] bias (ties with the k-th stay in,
     # as before) costs a tenth of a broadcast masked_fill over the heads
     bias = torch.zeros_like(full).masked_fill_(full < kth, float("-inf"))
-    return torch.matmul(_softmax(scores + bias.unsqueeze(1)), v)
+    return torch.matmul(_softmax(scores.add_(bias.unsqueeze(1))), v)  # scores is a fresh tensor
 
 
 def sparse_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, pattern: str, *,

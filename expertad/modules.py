@@ -11,6 +11,7 @@ import torch.nn.functional as F
 
 from .config import EXPERT_NAMES, ModelConfig
 from .functional import GateOutput, noisy_top_k_gate, routing_stats, soft_top_k, sparse_attention
+from .functional import _softmax as _softmax_rows
 
 __all__ = [
     "BEVEncoder", "PerceptionAdapter", "QueryTransformer", "CrossAttention", "SparseExpert",
@@ -104,10 +105,31 @@ class CrossAttention(nn.Module):
         b, lq, d = query.shape
         lk = context.shape[1]
         h = self.heads
+        if self.pattern == "dense" and 2 * h * lq <= lk:
+            return self._dense_absorbed(query, context)
         q = self.q_proj(query).view(b, lq, h, d // h).transpose(1, 2)  # [b, h, Lq, dh]
         # one contiguous copy for k and v: the blocked / banded gathers are slow on strided views
         k, v = self.kv_proj(context).view(b, lk, 2, h, d // h).permute(2, 0, 3, 1, 4).contiguous()  # [b, h, Lk, dh]
         out = sparse_attention(q, k, v, self.pattern, **self.kw)  # [b, h, Lq, dh]
+        return self.o_proj(out.transpose(1, 2).reshape(b, lq, d))
+
+    def _dense_absorbed(self, query: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        # Dense attention with few queries over many keys (heads·Lq <= Lk/2, e.g. the tracking /
+        # mapping transformers' 8 / 6 queries over 64 BEV tokens), the same function evaluated without
+        # ever building K and V: per head, Q_h K_hᵀ = (Q_h W_k,h) Cᵀ + Q_h b_k,h, and the last
+        # term is constant along the keys so it cancels in the softmax; P_h V_h = (P_h C) W_v,hᵀ +
+        # b_v,h since the rows of P_h sum to 1. Skips the [B, Lk, 2d] key/value projection and its
+        # head-major copy (fewer FLOPs when heads·Lq < Lk).
+        b, lq, d = query.shape
+        h = self.heads
+        dh = d // h
+        w_k, w_v = self.kv_proj.weight[:d].view(h, dh, d), self.kv_proj.weight[d:].view(h, dh, d)
+        b_v = self.kv_proj.bias[d:].view(h, 1, dh)
+        q = self.q_proj(query).view(b, lq, h, dh).transpose(1, 2) * (1.0 / math.sqrt(dh))  # [b, h, Lq, dh]
+        q_c = torch.matmul(q, w_k).reshape(b, h * lq, d)  # [b, h·Lq, d]  queries in context space
+        p = _softmax_rows(torch.bmm(q_c, context.transpose(1, 2)))  # [b, h·Lq, Lk]
+        pc = torch.bmm(p, context).view(b, h, lq, d)  # [b, h, Lq, d]
+        out = torch.matmul(pc, w_v.transpose(1, 2)) + b_v  # [b, h, Lq, dh]
         return self.o_proj(out.transpose(1, 2).reshape(b, lq, d))
 
 
@@ -321,24 +343,30 @@ class MixtureOfSparseExperts(nn.Module):
         (a :class:`_LazyTokens` so that unselected modalities are never built)."""
         gate = self.gate(f_ego)
         bsz = f_ego.shape[0]
-        out = torch.zeros_like(f_ego)  # F_motion [B, L, d]
-        counts = gate.mask.sum(0).long().tolist()  # samples per expert
+        out = None  # F_motion [B, L, d]
+        mask_t = gate.mask.t()  # [N, B]
+        counts = mask_t.sum(1).long().tolist()  # samples per expert
         # (expert, sample) pairs, sorted by expert then sample
-        samples = gate.mask.t().nonzero()[:, 1]
+        samples = mask_t.nonzero()[:, 1]
+        weights_t = gate.weights.t()  # [N, B]
         start = 0
         for e, (name, expert) in enumerate(self.experts.items()):
             cnt = counts[e]
             if cnt == 0:
                 continue
             if cnt == bsz:  # everyone: no gather needed
-                y = expert(f_ego, tokens[name]) * gate.weights[:, e, None, None]
-                out = out + y
+                y = expert(f_ego, tokens[name]) * weights_t[e, :, None, None]
+                out = y if out is None else out.add_(y)
             else:
                 idx = samples[start:start + cnt]  # [cnt]
                 y = expert(f_ego.index_select(0, idx), tokens[name].index_select(0, idx))
-                y = y * gate.weights.index_select(0, idx)[:, e, None, None]
-                out = out.index_add(0, idx, y)
+                y = y * weights_t[e].index_select(0, idx)[:, None, None]
+                if out is None:
+                    out = torch.zeros_like(f_ego)
+                out.index_add_(0, idx, y)
             start += cnt
+        if out is None:
+            out = torch.zeros_like(f_ego)
         return out, gate
 
 
