@@ -42,6 +42,7 @@ where absent).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -153,9 +154,16 @@ class EgoFrame:
 
     def headings(self, heading: np.ndarray) -> np.ndarray:
         """World headings [rad] -> headings relative to the ego, positive = to the ego's left."""
-        return -wrap_to_pi(np.asarray(heading) - self.heading)
+        if not isinstance(heading, np.ndarray):
+            return -wrap_to_pi(np.asarray(heading) - self.heading)
+        rel = heading - self.heading  # (the same operations as wrap_to_pi, in place)
+        rel += np.pi
+        rel %= 2 * np.pi
+        rel -= np.pi
+        return np.negative(rel, out=rel)
 
 
+@functools.cache
 def _straight_lane() -> type:
     from highway_env.road.lane import StraightLane
 
@@ -287,12 +295,16 @@ class _Frame:
     obstacles: np.ndarray  # [O, 5] static objects, same layout as states
     obstacle_sizes: np.ndarray  # [O, 2]
     row_of: dict[int, int]
-    footprint_x: np.ndarray  # [N + O, F] world x of points covering each vehicle's / obstacle's box (m)
-    footprint_y: np.ndarray  # [N + O, F] world y of the same points (m)
-    footprint_velocity: np.ndarray  # [N + O, 2] world velocity of each footprint's owner (m/s)
+    # footprints as flat parts (vehicles [N * F], then the static obstacles [O * F] if any), concatenated by `_bev`
+    footprint_x: tuple[np.ndarray, ...]  # world x of points covering each vehicle's / obstacle's box (m)
+    footprint_y: tuple[np.ndarray, ...]  # world y of the same points (m)
+    footprint_velocity: tuple[np.ndarray, ...]  # [N, 2] / [O, 2] world velocity of each footprint's owner (m/s)
+    id_list: list[int] | None = None  # `ids` as a list (the next frame reuses ids, sizes, row_of if unchanged)
+    foot_local: tuple[np.ndarray, np.ndarray] | None = None  # vehicle-frame footprint x, y [N, F] (m), from sizes
+    n_boxes: int = 0  # N + O
 
 
-def _vehicle_states(objects: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+def _vehicle_states(objects: list[Any], sizes: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     if not objects:
         return np.zeros((0, 5)), np.zeros((0, 2))
     states = np.array(
@@ -302,8 +314,9 @@ def _vehicle_states(objects: list[Any]) -> tuple[np.ndarray, np.ndarray]:
         ],
         dtype=np.float64,
     )
-    sizes = np.array([(o.LENGTH, o.WIDTH) for o in objects], dtype=np.float64)
-    return states, sizes
+    if not sizes:
+        return states, None
+    return states, np.array([(o.LENGTH, o.WIDTH) for o in objects], dtype=np.float64)
 
 
 def _connecting_lane(network: Any, index: tuple, _from: str, _to: str) -> int:
@@ -339,6 +352,7 @@ class ObservationBuilder:
         self._objects = None
         self._objects_alive = ()
         self._aranges = np.arange(0, dtype=np.int64)
+        self._local: tuple[Any, Any] = (None, None)  # (ego lane, its local coordinates) of the last snapshot
 
     # ------------------------------------------------------------------ episode bookkeeping
     def reset(self, env: Any) -> dict[str, np.ndarray]:
@@ -387,7 +401,9 @@ class ObservationBuilder:
         else:
             yaw_rate = -(((heading - float(previous.ego[2])) + math.pi) % (2 * math.pi) - math.pi) / self._dt  # + = left
             accel = (speed - float(previous.ego_features[0])) / self._dt
-        lateral = -float(ego.lane.local_coordinates(ego.position)[1])  # highway-env's r is positive to the right
+        local = ego.lane.local_coordinates(ego.position)
+        self._local = (ego.lane, local)  # (reused by _ref_points when the target lane is this lane)
+        lateral = -float(local[1])  # highway-env's r is positive to the right
         ego_features = np.array(
             [
                 _clamp(speed, SPEED_CLIP),
@@ -397,10 +413,17 @@ class ObservationBuilder:
             ]
         )
         others = [v for v in env.road.vehicles if v is not ego]
-        states, sizes = _vehicle_states(others)
         id_list = [self._vehicle_id(v) for v in others]
-        ids = np.array(id_list, dtype=np.int64)
-        footprint_x, footprint_y = self._footprints(states, sizes)
+        if previous is not None and previous.id_list == id_list and id_list:
+            # the same vehicles as the last frame: their ids, sizes and footprint template are unchanged
+            states = _vehicle_states(others, sizes=False)[0]
+            ids, sizes, row_of, foot_local = previous.ids, previous.sizes, previous.row_of, previous.foot_local
+        else:
+            states, sizes = _vehicle_states(others)
+            ids = np.array(id_list, dtype=np.int64)
+            row_of = dict(zip(id_list, range(len(id_list))))
+            foot_local = self._foot_local(sizes)
+        footprint_x, footprint_y = self._footprints(states, sizes, foot_local)
         # static objects never move (highway-env steps vehicles only): their states and footprints are cached
         solid = tuple(o for o in env.road.objects if getattr(o, "solid", True))
         if solid:
@@ -408,14 +431,15 @@ class ObservationBuilder:
             if self._objects is None or self._objects[0] != key:
                 self._objects_alive = solid  # keep them alive: their id() identifies them
                 o_states, o_sizes = _vehicle_states(list(solid))
-                self._objects = (key, o_states, o_sizes, *self._footprints(o_states, o_sizes))
-            _, obstacles, obstacle_sizes, o_x, o_y = self._objects
-            footprint_x = np.concatenate((footprint_x, o_x))
-            footprint_y = np.concatenate((footprint_y, o_y))
-            velocity = np.concatenate((states[:, 3:5], obstacles[:, 3:5]))
+                o_x, o_y = self._footprints(o_states, o_sizes)
+                self._objects = (key, o_states, o_sizes, o_x.ravel(), o_y.ravel(), o_states[:, 3:5])
+            _, obstacles, obstacle_sizes, o_x, o_y, o_v = self._objects
+            footprint_x = (footprint_x.ravel(), o_x)
+            footprint_y = (footprint_y.ravel(), o_y)
+            velocity = (states[:, 3:5], o_v)
         else:
             obstacles, obstacle_sizes = np.zeros((0, 5)), np.zeros((0, 2))
-            velocity = states[:, 3:5]
+            footprint_x, footprint_y, velocity = (footprint_x.ravel(),), (footprint_y.ravel(),), (states[:, 3:5],)
         return _Frame(
             ego=ego_state,
             ego_features=ego_features,
@@ -424,16 +448,24 @@ class ObservationBuilder:
             sizes=sizes,
             obstacles=obstacles,
             obstacle_sizes=obstacle_sizes,
-            row_of=dict(zip(id_list, range(len(id_list)))),
+            row_of=row_of,
             footprint_x=footprint_x,
             footprint_y=footprint_y,
             footprint_velocity=velocity,
+            id_list=id_list,
+            foot_local=foot_local,
+            n_boxes=len(states) + len(obstacles),
         )
 
-    def _footprints(self, boxes: np.ndarray, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _foot_local(self, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Vehicle-frame x, y [n, F] (m) of the footprint points of boxes of sizes [n, 2] (m)."""
+        return sizes[:, 0:1] * self._FOOT_UX, sizes[:, 1:2] * self._FOOT_UY
+
+    def _footprints(
+        self, boxes: np.ndarray, sizes: np.ndarray, local: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """World x, y [n, F] of the footprint points of boxes [n, >=3] (x, y, heading) of sizes [n, 2] (m)."""
-        lx = sizes[:, 0:1] * self._FOOT_UX  # [n, F] vehicle frame (m)
-        ly = sizes[:, 1:2] * self._FOOT_UY
+        lx, ly = self._foot_local(sizes) if local is None else local  # [n, F] vehicle frame (m)
         ch, sh = np.cos(boxes[:, 2:3]), np.sin(boxes[:, 2:3])
         return boxes[:, 0:1] + lx * ch - ly * sh, boxes[:, 1:2] + lx * sh + ly * ch
 
@@ -474,22 +506,24 @@ class ObservationBuilder:
         if len(now.ids) == 0:
             return agents, agents_world, agent_ids
         d = now.states[:, :2] - frame.origin
-        order = np.argsort((d * d).sum(-1), kind="stable")[:K]
+        d2 = (d * d).sum(-1).tolist()
+        # a stable sort by squared distance (as np.argsort(kind="stable"); python's sort is cheaper on a few values)
+        order = sorted(range(len(d2)), key=d2.__getitem__)[:K]
         slot_ids = now.ids[order]
         n = len(slot_ids)
         agent_ids[:n] = slot_ids
-        agents_world[:n, :2] = now.states[order, :2]
-        agents_world[:n, 2] = wrap_to_pi(now.states[order, 2])
+        chosen = now.states[order]
+        agents_world[:n, :2] = chosen[:, :2]
+        agents_world[:n, 2] = wrap_to_pi(chosen[:, 2])
         # all frames at once: rows of the slot vehicles in every frame (python dict look-ups, K x T of them)
-        slots, times, rows, base = [], [], [], 0
+        cells, rows, base = [], [], 0  # cells: flat (slot, time) index k * T + t
         keys = slot_ids.tolist()
         for t, f in enumerate(self.frames):
             row_of = f.row_of
             for k, vid in enumerate(keys):
                 r = row_of.get(vid)
                 if r is not None:
-                    slots.append(k)
-                    times.append(t)
+                    cells.append(k * T + t)
                     rows.append(base + r)
             base += len(f.ids)
         states = np.concatenate([f.states for f in self.frames])[rows]  # [n_hit, 5]
@@ -498,9 +532,9 @@ class ObservationBuilder:
         feats[:, 1:3] = _clip(frame.points(states[:, :2]), POSITION_CLIP)
         feats[:, 3:5] = _clip(frame.vectors(states[:, 3:5]), VELOCITY_CLIP)
         rel = frame.headings(states[:, 2])
-        feats[:, 5] = np.cos(rel)
-        feats[:, 6] = np.sin(rel)
-        agents[slots, times] = feats
+        np.cos(rel, out=feats[:, 5])
+        np.sin(rel, out=feats[:, 6])
+        agents.reshape(K * T, AGENT_FEATURES)[cells] = feats
         return agents, agents_world, agent_ids
 
     def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -523,8 +557,12 @@ class ObservationBuilder:
         c = self.config
         T, H, W = c.history, c.bev_rows, c.bev_cols
         bev = np.zeros((T, BEV_CHANNELS, H, W), dtype=np.float32)
+        frames = self.frames
         # Channel 3, drivable area: the cached stamps across each nearby lane sample (lanes are static, so every
-        # frame drawn in the current ego frame has the same drivable area).
+        # frame drawn in the current ego frame has the same drivable area). Channels 0-2: footprints (cached per
+        # frame in world coordinates) of all frames. Both point sets go through one transform and one cell pass.
+        parts_x, parts_y = [], []
+        n_stamps = 0
         if len(near):
             # only the samples whose stamps can reach the window (half a lane width + 1 m margin)
             lanes = self.lanes
@@ -536,23 +574,31 @@ class ObservationBuilder:
                 & (cy <= c.bev_y_range[0] + margin) & (cy >= c.bev_y_range[1] - margin)
             )
             chosen = near[in_window]
-            cell, inside = self._cells(*frame.xy(lanes.stamp_x[chosen].ravel(), lanes.stamp_y[chosen].ravel()))
-            drivable = np.zeros(H * W, dtype=np.float32)
-            drivable[cell[inside]] = 1.0
-            bev[:, 3] = drivable.reshape(H, W)
-        # Channels 0-2: footprints (cached per frame in world coordinates) of all frames, in one pass.
-        counts = [len(f.footprint_x) for f in self.frames]
-        if not sum(counts):
+            parts_x.append(lanes.stamp_x[chosen].ravel())
+            parts_y.append(lanes.stamp_y[chosen].ravel())
+            n_stamps = len(chosen) * STAMPS_ACROSS
+        counts = [f.n_boxes for f in frames]
+        n_boxes = sum(counts)
+        if n_boxes:
+            for f in frames:
+                parts_x.extend(f.footprint_x)
+                parts_y.extend(f.footprint_y)
+        if not parts_x:
             return bev
-        world_x = np.concatenate([f.footprint_x for f in self.frames])  # [n, F]
-        world_y = np.concatenate([f.footprint_y for f in self.frames])
-        velocity = np.concatenate([f.footprint_velocity for f in self.frames])  # [n, 2]
-        n_foot = world_x.shape[1]
-        cell, inside = self._cells(*frame.xy(world_x.ravel(), world_y.ravel()))
-        rel_v = _clip(frame.vectors(velocity - self.frames[-1].ego[3:5]) * (1.0 / c.bev_velocity_scale), 1.0)
-        hit = np.flatnonzero(inside)
+        cell, inside = self._cells(*frame.xy(np.concatenate(parts_x), np.concatenate(parts_y)))
+        if n_stamps:
+            drivable = np.zeros(H * W, dtype=np.float32)
+            stamp_cell = cell[:n_stamps]
+            drivable[stamp_cell[inside[:n_stamps]]] = 1.0
+            bev[:, 3] = drivable.reshape(H, W)
+        if not n_boxes:
+            return bev
+        velocity = np.concatenate([part for f in frames for part in f.footprint_velocity])  # [n, 2]
+        n_foot = len(self._FOOT_UX)
+        rel_v = _clip(frame.vectors(velocity - frames[-1].ego[3:5]) * (1.0 / c.bev_velocity_scale), 1.0)
+        hit = np.flatnonzero(inside[n_stamps:])
         owner = hit // n_foot  # the box of each footprint point inside the grid
-        flat = cell[hit]
+        flat = cell[n_stamps:][hit]
         flat += np.repeat(self._frame_base[: len(counts)], counts)[owner]  # channel 0 of the box's frame
         rel_v = rel_v[owner].T
         out = bev.reshape(-1)
@@ -647,7 +693,10 @@ class ObservationBuilder:
         network = env.road.network
         index = tuple(getattr(ego, "target_lane_index", None) or ego.lane_index)
         lane = network.get_lane(index)
-        s = float(lane.local_coordinates(ego.position)[0])
+        cached_lane, local = self._local
+        if lane is not cached_lane:
+            local = lane.local_coordinates(ego.position)
+        s = float(local[0])
         targets = s + self.ref_distances
         if type(lane) is _straight_lane() and targets[-1] <= lane.length:
             # all on the current straight lane (the common case): StraightLane.position, vectorised
