@@ -556,17 +556,12 @@ class LookaheadDemonstrator:
         sim.np_random = np.random.default_rng(0 if self.seed is None else self.seed)
         sim.road.np_random = sim.np_random
         total, gamma = 0.0, 1.0
-        for a in plan:
-            avail = sim.action_type.get_available_actions()
-            a = a if a in avail else IDLE
-            sim.time += 1 / sim.config["policy_frequency"]
-            sim._simulate(a)
-            total += gamma * float(sim._reward(a))
-            gamma *= 0.9
-            if sim.vehicle.crashed:
-                return total, True
-        for _ in range(self.rollout):
-            a = self.rule.act(sim)
+        # the planned actions (an unavailable one held as IDLE), then the rule driver for `rollout` steps
+        for step in range(len(plan) + self.rollout):
+            if step < len(plan):
+                a = plan[step] if plan[step] in sim.action_type.get_available_actions() else IDLE
+            else:
+                a = self.rule.act(sim)
             sim.time += 1 / sim.config["policy_frequency"]
             sim._simulate(a)
             total += gamma * float(sim._reward(a))
