@@ -503,6 +503,11 @@ def _with_ci(summary: dict[str, Any], key: str, digits: int = 2, percent: bool =
     return text
 
 
+def _table_head(title: str, columns: Sequence[str]) -> list[str]:
+    """Markdown lines opening a titled table: blank, title, blank, header row, separator row."""
+    return ["", title, "", "| " + " | ".join(columns) + " |", "| " + " | ".join("---" for _ in columns) + " |"]
+
+
 def markdown_report(results: dict[str, Any]) -> str:
     """The paper's Table 1 (metrics per policy) and Table 2 (DS per skill group), per scenario, paired tests."""
     policies = results["policies"]
@@ -512,12 +517,9 @@ def markdown_report(results: dict[str, Any]) -> str:
         f"{cfg['seeds'][0]}..{cfg['seeds'][-1]}, {'deterministic' if cfg['deterministic'] else 'sampled'} actions"
         + (f", overrides {json.dumps(cfg['overrides'])}" if cfg["overrides"] else "")
         + ". Brackets: 95% CI (Wilson for rates, Student-t for means).",
-        "",
-        "**Table 1 — overall**",
-        "",
-        "| policy | episodes | DS ↑ | SR ↑ | CR ↓ | RC ↑ | speed [m/s] | return | TTC<1.5s ↓ | abs jerk [m/s³] | latency [ms] |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    lines += _table_head("**Table 1 — overall**", ["policy", "episodes", "DS ↑", "SR ↑", "CR ↓", "RC ↑", "speed [m/s]",
+                                                   "return", "TTC<1.5s ↓", "abs jerk [m/s³]", "latency [ms]"])
     for label, res in policies.items():
         o = res["overall"]
         lines.append(
@@ -528,23 +530,12 @@ def markdown_report(results: dict[str, Any]) -> str:
             f"{_fmt(o['latency_ms']['median'], 2)} (p90 {_fmt(o['latency_ms']['p90'], 2)}) |"
         )
     groups = [g for g in SKILL_GROUPS if any(g in res["groups"] for res in policies.values())]
-    lines += [
-        "",
-        "**Table 2 — driving score per skill group**",
-        "",
-        "| policy | " + " | ".join(groups) + " | overall |",
-        "| --- | " + " | ".join("---" for _ in groups) + " | --- |",
-    ]
+    lines += _table_head("**Table 2 — driving score per skill group**", ["policy", *groups, "overall"])
     for label, res in policies.items():
         cells = [_fmt(res["groups"][g]["driving_score"]) if g in res["groups"] else "–" for g in groups]
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {_fmt(res['overall']['driving_score'])} |")
-    lines += [
-        "",
-        "**Per scenario**",
-        "",
-        "| scenario | skill | policy | DS | SR | CR | RC | speed [m/s] | return | TTC<1.5s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
+    lines += _table_head("**Per scenario**", ["scenario", "skill", "policy", "DS", "SR", "CR", "RC", "speed [m/s]",
+                                              "return", "TTC<1.5s"])
     for name in cfg["scenarios"]:
         for label, res in policies.items():
             s = res["scenarios"][name]
@@ -556,26 +547,15 @@ def markdown_report(results: dict[str, Any]) -> str:
     routed = {label: res for label, res in policies.items() if res["overall"]["expert_usage"]}
     if routed:
         names = list(next(iter(routed.values()))["overall"]["expert_usage"])
-        lines += [
-            "",
-            "**Expert usage (share of decisions selecting each expert)**",
-            "",
-            "| policy | scenario | " + " | ".join(names) + " |",
-            "| --- | --- | " + " | ".join("---" for _ in names) + " |",
-        ]
+        lines += _table_head("**Expert usage (share of decisions selecting each expert)**", ["policy", "scenario", *names])
         for label, res in routed.items():
             for name in [*cfg["scenarios"], "overall"]:
                 usage = res["overall" if name == "overall" else "scenarios"]
                 usage = usage["expert_usage"] if name == "overall" else usage[name]["expert_usage"]
                 lines.append(f"| {label} | {name} | " + " | ".join(_fmt(usage.get(n), 2) for n in names) + " |")
     if results["comparisons"]:
-        lines += [
-            "",
-            "**Paired comparison on shared seeds (B − A; sign test, ties dropped)**",
-            "",
-            "| A | B | pairs | ΔDS [95% CI] | W/L/T | p | Δreturn [95% CI] | p |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |",
-        ]
+        lines += _table_head("**Paired comparison on shared seeds (B − A; sign test, ties dropped)**",
+                             ["A", "B", "pairs", "ΔDS [95% CI]", "W/L/T", "p", "Δreturn [95% CI]", "p"])
         for comp in results["comparisons"]:
             o = comp["overall"]
             ds, ret = o["driving_score"], o["return"]
