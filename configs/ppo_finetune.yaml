@@ -21,6 +21,8 @@ env:
 
 collector:
   num_workers: 1            # env processes (see `async`)
+  envs_per_worker: 4        # envs stepped one after the other in each worker (torchrl SerialEnv): the
+                            # worker's policy forward runs once per step on all of them (batch [n])
   frames_per_batch: 256     # per collected batch (per worker batch with async)
   async: true               # true: MultiAsyncCollector, workers keep collecting while the trainer updates
                             #       (policy lag of one batch; weights pushed after each update)

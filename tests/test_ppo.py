@@ -167,7 +167,7 @@ def make_cfg(run_dir, *overrides):
         "model.d_model=16", "+model.heads=2", "+model.tau=8", "+model.planner_hidden=32", "+model.bev_hidden=4",
         "model.top_k=2",
         f"train.total_frames={2 * FPB}", "train.warmup_frames=0", f"train.actor_ramp_frames={FPB}",
-        f"collector.frames_per_batch={FPB}", "collector.async=false",
+        f"collector.frames_per_batch={FPB}", "collector.async=false", "collector.envs_per_worker=1",
         "optim.mini_batch_size=8", "optim.num_epochs=2",
         "logger.eval_interval_frames=0", "logger.progress_bar=false", "logger.eval_episodes=1",
         f"checkpoint.interval_frames={FPB}",
@@ -294,6 +294,8 @@ def _never_called(*args, **kwargs):
     ("env.scenarios=[nowhere]", "unknown scenario"),
     ("loss.clip_epsilon=0", "loss.clip_epsilon"),
     ("env.scenarios=[highway,merge]", "collector.num_workers=1"),
+    ("collector.envs_per_worker=0", "collector.envs_per_worker=0"),
+    ("collector.envs_per_worker=3", "expected a multiple of collector.envs_per_worker=3"),
 ])
 def test_invalid_config_rejected_before_any_env(tmp_path, override, message):
     from trainers.ppo_finetune import train
@@ -333,3 +335,44 @@ def test_collision_penalty_on_exactly_the_crash_step(tmp_path):
     finally:
         collector.shutdown()
     assert crashes >= 1, "no crash happened; the test did not exercise the penalty"
+
+
+def test_envs_per_worker_batches_the_slots_of_a_worker(tmp_path):
+    """A worker with envs_per_worker=2 steps a SerialEnv of 2 slots; each slot keeps its own scenario
+    and seed, and a batch is [2 envs, T steps]."""
+    from policies import make_actor_critic_from_config
+    from policies.actor_critic import DEFAULT_OBS_SHAPES
+    from trainers.ppo_utils import make_collector, make_env_fns, make_probe_env_fn
+
+    cfg = make_cfg(tmp_path / "run", "collector.envs_per_worker=2", "env.scenarios=[highway,highway-dense]")
+    fns = make_env_fns(cfg)
+    assert len(fns) == 1
+    env = fns[0]()
+    try:
+        assert tuple(env.batch_size) == (2,)
+        td = env.reset()
+        # slot 0 drives highway (4 lanes), slot 1 highway-dense (more lanes): different lane maps
+        assert not torch.equal(td["map"][0], td["map"][1])
+    finally:
+        env.close()
+    probe = make_probe_env_fn(cfg)()
+    assert tuple(probe.batch_size) == ()
+    probe.close()
+    torch.manual_seed(0)
+    actor, _ = make_actor_critic_from_config(TINY_MODEL, DEFAULT_OBS_SHAPES)
+    collector = make_collector(cfg, fns, actor, total_frames=FPB)
+    try:
+        data = next(iter(collector))
+    finally:
+        collector.shutdown()
+    assert tuple(data.batch_size) == (2, FPB // 2)
+    # the policy ran on both slots at every step
+    assert data["action_log_prob"].shape == (2, FPB // 2)
+
+
+def test_two_iterations_with_batched_envs(tmp_path):
+    from trainers.ppo_finetune import train
+
+    summary = train(make_cfg(tmp_path / "run", "collector.envs_per_worker=2"))
+    assert summary["counters"]["frames"] == 2 * FPB and summary["counters"]["iterations"] == 2
+    assert "train/approx_kl" in summary["last_metrics"]

@@ -54,6 +54,7 @@ from trainers.ppo_utils import (
     make_collector,
     make_env_fns,
     make_loss,
+    make_probe_env_fn,
     make_optimizer,
     plain_config,
     scenario_list,
@@ -120,7 +121,7 @@ def train(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dic
 
     # ---------------------------------------------------------------- policy
     env_fns = make_env_fns(cfg, env_factory)
-    probe_env = env_fns[0]()  # specs for the policy; closed before the workers start
+    probe_env = make_probe_env_fn(cfg, env_factory)()  # one env's specs for the policy; closed before the workers start
     try:
         if source is not None:
             actor, critic, _ = load_policy(source, probe_env)

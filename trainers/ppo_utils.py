@@ -22,6 +22,7 @@ __all__ = [
     "validate_config",
     "plain_config",
     "make_env_fns",
+    "make_probe_env_fn",
     "make_policy",
     "make_collector",
     "make_advantage",
@@ -95,6 +96,8 @@ def validate_config(cfg, model_cfg: Mapping[str, Any] | None = None) -> None:
     need("train.actor_ramp_frames", lambda v: is_int(v) and v >= 0, "an integer >= 0")
     need("collector.frames_per_batch", lambda v: is_int(v) and v > 0, "a positive integer")
     need("collector.num_workers", lambda v: is_int(v) and v >= 1, "an integer >= 1")
+    if cfg.collector.get("envs_per_worker") is not None:
+        need("collector.envs_per_worker", lambda v: is_int(v) and v >= 1, "an integer >= 1")
     need("collector.async", lambda v: isinstance(v, bool), "true or false")
     need("collector.reset_at_each_iter", lambda v: isinstance(v, bool), "true or false")
     need("collector.max_frames_per_traj", lambda v: is_int(v) and (v == -1 or v > 0), "-1 or a positive integer")
@@ -124,10 +127,14 @@ def validate_config(cfg, model_cfg: Mapping[str, Any] | None = None) -> None:
         if is_int(fpb) and is_int(mbs) and is_int(workers) and fpb > 0 and mbs > 0:
             if mbs > fpb:  # one update per collected batch of frames_per_batch frames
                 problems.append(f"optim.mini_batch_size={mbs}: expected <= collector.frames_per_batch={fpb}")
-            if not is_async and workers > 1 and fpb % workers:
-                problems.append(
-                    f"collector.frames_per_batch={fpb}: expected a multiple of collector.num_workers={workers}"
-                )
+            per = cfg.collector.get("envs_per_worker", 1)
+            per = per if is_int(per) and per >= 1 else 1
+            # each batch holds whole env steps: frames_per_batch / (envs stepped together) steps per env
+            together = per if is_async else per * workers
+            if fpb % together:
+                what = "collector.envs_per_worker" if is_async or workers == 1 else \
+                    "collector.num_workers x collector.envs_per_worker"
+                problems.append(f"collector.frames_per_batch={fpb}: expected a multiple of {what}={together}")
     except ConfigError:
         pass
 
@@ -141,11 +148,13 @@ def validate_config(cfg, model_cfg: Mapping[str, Any] | None = None) -> None:
         from envs.scenarios import get_scenario
 
         workers = cfg.collector.get("num_workers")
-        if isinstance(workers, int) and 0 < workers < len(scenarios):
+        per = cfg.collector.get("envs_per_worker", 1)
+        per = per if isinstance(per, int) and per >= 1 else 1
+        if isinstance(workers, int) and 0 < workers * per < len(scenarios):
             problems.append(
-                f"env.scenarios has {len(scenarios)} scenarios but collector.num_workers={workers}: each worker "
-                f"drives one scenario (worker i: scenarios[i % {len(scenarios)}]); expected num_workers >= "
-                f"{len(scenarios)}"
+                f"env.scenarios has {len(scenarios)} scenarios but collector.num_workers={workers} x "
+                f"collector.envs_per_worker={per} = {workers * per} envs: each env drives one scenario "
+                f"(env k: scenarios[k % {len(scenarios)}]); expected at least {len(scenarios)} envs"
             )
 
         for name in scenarios:
@@ -186,23 +195,53 @@ def scenario_list(cfg) -> list[str]:
 # Environments
 
 
-def make_env_fns(cfg, env_factory: Callable[..., Any] | None = None) -> list[Callable[[], Any]]:
-    """One picklable env constructor per worker; worker i drives scenarios[i % len(scenarios)]."""
+def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None) -> list[Callable[[], Any]]:
+    """One picklable single-env constructor per env slot k = worker * envs_per_worker + j;
+    slot k drives scenarios[k % len(scenarios)] with seed `seed + 1000 k`."""
     if env_factory is None:
         from envs.make import env_factory  # one torch thread, then envs.make_env
     scenarios = scenario_list(cfg)
     overrides = OmegaConf.to_container(cfg.env.overrides, resolve=True) if isinstance(
         cfg.env.overrides, DictConfig) else dict(cfg.env.overrides or {})
+    slots = int(cfg.collector.num_workers) * envs_per_worker(cfg)
     return [
         functools.partial(
             env_factory,
-            scenarios[i % len(scenarios)],
-            seed=int(cfg.seed) + 1000 * i,
+            scenarios[k % len(scenarios)],
+            seed=int(cfg.seed) + 1000 * k,
             collision_penalty=float(cfg.env.collision_penalty),
             overrides=overrides,
         )
-        for i in range(int(cfg.collector.num_workers))
+        for k in range(slots)
     ]
+
+
+def envs_per_worker(cfg) -> int:
+    return int(cfg.collector.get("envs_per_worker", 1) or 1)
+
+
+def serial_env(fns: Sequence[Callable[[], Any]]):
+    """The envs of one collector worker, stepped one after the other in that worker's process
+    (torchrl SerialEnv, batch [n]): the worker's policy runs once per step on all n of them, so its
+    fixed per-call cost is shared by n frames."""
+    from torchrl.envs import SerialEnv
+
+    return SerialEnv(len(fns), list(fns))
+
+
+def make_env_fns(cfg, env_factory: Callable[..., Any] | None = None) -> list[Callable[[], Any]]:
+    """One picklable env constructor per collector worker. With `collector.envs_per_worker` n > 1,
+    a worker's env is a SerialEnv of n slots (batch [n]); with n = 1 it is the single env itself."""
+    slots = _env_slot_fns(cfg, env_factory)
+    n = envs_per_worker(cfg)
+    if n == 1:
+        return slots
+    return [functools.partial(serial_env, slots[w * n : (w + 1) * n]) for w in range(len(slots) // n)]
+
+
+def make_probe_env_fn(cfg, env_factory: Callable[..., Any] | None = None) -> Callable[[], Any]:
+    """A single (unbatched) env of slot 0: the specs the policy is built from."""
+    return _env_slot_fns(cfg, env_factory)[0]
 
 
 # --------------------------------------------------------------------------------------------

@@ -76,6 +76,7 @@ def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:
         overrides = [
             f"run_dir={run_dir}", f"env.scenarios=[{scenario}]", f"seed={args.seed}",
             f"collector.num_workers={workers}", "collector.async=true",
+            f"collector.envs_per_worker={args.envs_per_worker}",
             f"collector.frames_per_batch={args.frames_per_batch}",
             f"train.total_frames={frames}", "train.warmup_frames=0", "train.actor_ramp_frames=0",
             f"optim.num_epochs={args.epochs}", f"optim.mini_batch_size={args.mini_batch_size}",
@@ -126,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames-per-batch", type=int, default=128)
     p.add_argument("--mini-batch-size", type=int, default=64)
     p.add_argument("--epochs", type=int, default=4)
+    p.add_argument("--envs-per-worker", type=int, default=4,
+                   help="envs per collector worker (SerialEnv; the worker's policy runs on all at once)")
     p.add_argument("--light", action="store_true", help="light model (d_model 32) instead of the default")
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--no-sb3", action="store_true")
@@ -163,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         "sb3": "SB3 PPO MlpPolicy on raw gym env",
     }
     model = "light (d_model 32)" if args.light else "default Expert-ADS"
-    print(f"\nthroughput on {args.scenario}: {model}, frames_per_batch {args.frames_per_batch}, "
+    print(f"\nthroughput on {args.scenario}: {model}, {args.envs_per_worker} envs per worker, "
+          f"frames_per_batch {args.frames_per_batch}, "
           f"{args.epochs} epochs x minibatch {args.mini_batch_size}; medians of {args.repeats} interleaved repeats")
     print(f"{'':46s} {'frames/s':>9s}")
     for key, label in labels.items():
