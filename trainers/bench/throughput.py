@@ -16,6 +16,12 @@ Rows, measured in one run, interleaved (raw, ppo x1, ppo x2, sb3, raw, ppo x1, .
 
 Targets (issue 6): PPO x1 >= 0.95 x raw, PPO x2 >= 1.8 x PPO x1. Ratios are printed; the
 machine's cores are shared, so read the ratios rather than absolute figures.
+
+Per-frame costs and the bounds they imply are printed too: a worker spends (torchrl env step +
+its share of one batched policy forward) per frame, the trainer spends (update time / frames per
+batch); with async collection they overlap on different cores, so W workers run at most at
+min(W / worker cost, 1 / trainer cost, min(cores, W + 1) / (worker cost + trainer cost)) frames/s
+(the last term: every frame's work shares the machine's cores).
 """
 
 from __future__ import annotations
@@ -90,6 +96,38 @@ def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:
     return {"fps": float(m.get("time/fps_steady", m["time/fps_total"])), "update_s": float(m["time/update"])}
 
 
+def policy_forward_ms(scenario: str, batch: int, args) -> float:
+    """Median time [ms] of one collection-mode actor forward on `batch` observations (the model the
+    PPO rows train, 1 torch thread, no grad, deterministic routing)."""
+    import torch
+    from hydra import compose, initialize_config_dir
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    from envs import make_env
+    from policies import make_actor_critic, model_of
+    from trainers.ppo_utils import plain_config
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
+        cfg = compose("ppo_finetune", overrides=LIGHT_MODEL if args.light else [])
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    env = make_env(scenario, seed=args.seed)
+    actor, _ = make_actor_critic(env, plain_config(cfg.model))
+    model_of(actor).set_router_noise(False)
+    actor.eval()
+    td = env.reset()
+    env.close()
+    td = td.expand(batch).clone() if batch > 1 else td
+    times = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        for i in range(23):
+            t0 = time.perf_counter()
+            actor(td.clone(False))
+            if i >= 3:
+                times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
 def sb3_rate(scenario: str, frames: int, args) -> float | None:
     try:
         from stable_baselines3 import PPO
@@ -119,6 +157,24 @@ def sb3_rate(scenario: str, frames: int, args) -> float | None:
     return rate
 
 
+def frame_costs(med: dict[str, float], update_s: float, forward_ms: float, args) -> dict[str, float]:
+    """Per-frame costs [ms] and the frames/s bounds they imply (module docstring)."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    env_ms = 1e3 / med["torchrl"]
+    worker_ms = env_ms + forward_ms / args.envs_per_worker
+    update_ms = 1e3 * update_s / args.frames_per_batch
+
+    def bound(workers: int) -> float:
+        # W workers, one trainer (single-threaded); every frame's work shares min(cores, W + 1) cores
+        return min(workers * 1e3 / worker_ms, 1e3 / update_ms, min(cores, workers + 1) * 1e3 / (worker_ms + update_ms))
+
+    ppo1_bound, ppo2_bound = bound(1), bound(2)
+    return {"cores": cores, "raw_ms": 1e3 / med["raw"], "env_ms": env_ms, "forward_ms": forward_ms / args.envs_per_worker,
+            "update_ms": update_ms, "worker_ms": worker_ms, "ppo1_bound": ppo1_bound, "ppo2_bound": ppo2_bound}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="expertad-bench throughput", description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="highway")
@@ -144,7 +200,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rows: dict[str, list[float]] = {k: [] for k in ("raw", "torchrl", "ppo1", "ppo2", "sb3")}
     updates: dict[str, list[float]] = {"ppo1": [], "ppo2": []}
+    forward: list[float] = []
     for rep in range(args.repeats):
+        forward.append(policy_forward_ms(args.scenario, args.envs_per_worker, args))
         rows["raw"].append(raw_env_rate(args.scenario, args.env_steps, args.seed + rep))
         rows["torchrl"].append(torchrl_env_rate(args.scenario, args.env_steps, args.seed + rep))
         for workers in (1, 2):
@@ -187,9 +245,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:46s} {value:9.2f}{verdict}")
     print(f"{'median update time per batch, 1 / 2 workers [s]':46s} "
           f"{statistics.median(updates['ppo1']):.2f} / {statistics.median(updates['ppo2']):.2f}")
+    costs = frame_costs(med, statistics.median(updates["ppo1"]), statistics.median(forward), args)
+    print(f"\nper-frame costs [ms]: raw env.step {costs['raw_ms']:.2f}, torchrl env step {costs['env_ms']:.2f}, "
+          f"policy forward {costs['forward_ms']:.2f} (batch {args.envs_per_worker} / {args.envs_per_worker}), "
+          f"update {costs['update_ms']:.2f} (1 worker)")
+    print(f"bounds on {costs['cores']} cores: ppo1 / raw <= {costs['ppo1_bound'] / med['raw']:.2f}, "
+          f"ppo2 / ppo1 <= {costs['ppo2_bound'] / costs['ppo1_bound']:.2f} (if ppo1 ran at its bound)")
     if args.json:
         Path(args.json).write_text(json.dumps({"args": vars(args), "runs": rows, "medians": med, "ratios": ratios,
-                                               "update_s": updates}, indent=2))
+                                               "update_s": updates, "forward_ms": forward, "costs": costs},
+                                              indent=2))
     return 0
 
 

@@ -1,0 +1,36 @@
+"""The throughput bench's per-frame cost model (the bounds its report prints)."""
+
+from types import SimpleNamespace
+
+import pytest
+
+
+def test_frame_costs_bounds(monkeypatch):
+    import os
+
+    from trainers.bench.throughput import frame_costs
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    args = SimpleNamespace(envs_per_worker=4, frames_per_batch=100)
+    # torchrl env 50 frames/s -> 20 ms; forward 8 ms per batch of 4 -> 2 ms/frame; update 1 s / 100 -> 10 ms/frame
+    costs = frame_costs({"raw": 60.0, "torchrl": 50.0}, update_s=1.0, forward_ms=8.0, args=args)
+    assert costs["cores"] == 2
+    assert costs["worker_ms"] == pytest.approx(22.0)
+    assert costs["update_ms"] == pytest.approx(10.0)
+    # 1 worker: worker-bound (22 ms > 10 ms, and 2 cores cover 32 ms of work per frame in 16 ms)
+    assert costs["ppo1_bound"] == pytest.approx(1e3 / 22.0)
+    # 2 workers on 2 cores: 32 ms of work per frame on 2 cores -> 62.5 frames/s, below 2 / 22 ms
+    assert costs["ppo2_bound"] == pytest.approx(2e3 / 32.0)
+
+
+def test_frame_costs_trainer_bound(monkeypatch):
+    import os
+
+    from trainers.bench.throughput import frame_costs
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(16)), raising=False)
+    args = SimpleNamespace(envs_per_worker=1, frames_per_batch=10)
+    costs = frame_costs({"raw": 100.0, "torchrl": 100.0}, update_s=0.5, forward_ms=0.0, args=args)
+    # update 50 ms/frame > worker 10 ms/frame: the single-threaded trainer bounds both
+    assert costs["ppo1_bound"] == pytest.approx(20.0)
+    assert costs["ppo2_bound"] == pytest.approx(20.0)
