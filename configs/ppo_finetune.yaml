@@ -48,13 +48,15 @@ loss:
   kl_bc_coeff: 0.1          # initial weight of KL(pi_BC || pi); 0 disables the anchor
   kl_bc_decay_frames: 20000 # the weight decays linearly to 0 over this many frames after warm-up
   recompute_advantage: false  # recompute GAE before every epoch (sota) instead of once per batch (CleanRL)
+  value_trunk_grad: null    # value-loss gradients into the shared trunk: null = auto (off with init, so the
+                            # critic trains its head only and cannot rewrite the BC features; on from scratch)
 
 optim:
   actor_lr: 1.0e-4
   critic_lr: 3.0e-4
   weight_decay: 0.0
   eps: 1.0e-5
-  max_grad_norm: 0.5
+  max_grad_norm: 0.5         # per parameter group (actor, critic), each clipped on its own
   num_epochs: 4
   mini_batch_size: 64
   anneal_lr: false          # linear decay of both LRs to 0 over train.total_frames

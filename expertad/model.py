@@ -40,6 +40,9 @@ class _Base(nn.Module):
         self.planner = PlannerHead(cfg, self.head_pool.out_features)
         self.value = ValueHead(cfg, self.head_pool.out_features)
         self.tokenizer = ModalityTokenizer(cfg)
+        # False: the value head reads the shared features through a stop-gradient, so a value loss
+        # trains the value head only and leaves the trunk (and so the policy) alone (set_value_trunk_grad)
+        self.value_trunk_grad = True
 
     # ------------------------------------------------------------------ input handling
     def _read(self, td) -> tuple[dict[str, torch.Tensor], torch.Size]:
@@ -80,11 +83,17 @@ class _Base(nn.Module):
     def _heads(self, feats, obs) -> dict[str, torch.Tensor]:
         pooled = self.head_pool(feats, obs["ego"], obs["command"])  # [B, 3d]
         logits, waypoints = self.planner(pooled, obs["action_mask"])
-        value = self.value(pooled)
+        value = self.value(pooled if self.value_trunk_grad else pooled.detach())
         return {"logits": logits, "waypoints": waypoints, "state_value": value}
 
     def set_router_noise(self, enabled: bool) -> "_Base":
         """Switch router noise on/off (off for PPO: deterministic routing). No-op for DenseADS."""
+        return self
+
+    def set_value_trunk_grad(self, enabled: bool) -> "_Base":
+        """Whether value-loss gradients reach the shared trunk (True) or only the value head (False:
+        PPO fine-tuning of a BC policy, whose features the critic's early, large errors would rewrite)."""
+        self.value_trunk_grad = bool(enabled)
         return self
 
     def forward(self, td):

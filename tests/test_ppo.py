@@ -376,3 +376,27 @@ def test_two_iterations_with_batched_envs(tmp_path):
     summary = train(make_cfg(tmp_path / "run", "collector.envs_per_worker=2"))
     assert summary["counters"]["frames"] == 2 * FPB and summary["counters"]["iterations"] == 2
     assert "train/approx_kl" in summary["last_metrics"]
+
+
+@pytest.mark.parametrize("trunk_grad", [True, False])
+def test_value_trunk_grad_switch(trunk_grad):
+    """With the switch off, a value loss reaches the value head only; the outputs are unchanged."""
+    from policies import make_actor_critic_from_config, model_of
+    from policies.actor_critic import DEFAULT_OBS_SHAPES
+
+    torch.manual_seed(0)
+    actor, critic = make_actor_critic_from_config(TINY_MODEL, DEFAULT_OBS_SHAPES)
+    model = model_of(actor).set_router_noise(False)
+    from _model_obs import random_obs
+
+    batch = random_obs((6,))
+    before = critic(batch.clone())["state_value"]
+    model.set_value_trunk_grad(trunk_grad)
+    value = critic(batch.clone())["state_value"]
+    assert torch.equal(before, value)
+    value.pow(2).mean().backward()
+    head = [p for n, p in model.named_parameters() if n.startswith("value.")]
+    trunk = [p for n, p in model.named_parameters() if not n.startswith("value.")]
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in head)
+    reached = [p for p in trunk if p.grad is not None and p.grad.abs().sum() > 0]
+    assert bool(reached) == trunk_grad

@@ -139,6 +139,10 @@ def train(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dic
         probe_env.close()
     model = model_of(actor)
     model.set_router_noise(False)  # deterministic routing in collection and update
+    value_trunk_grad = cfg.loss.get("value_trunk_grad")
+    if value_trunk_grad is None:  # auto: keep a fine-tuned policy's trunk out of the critic's reach
+        value_trunk_grad = not cfg.init  # (from the config, not the source: a resume keeps the setting)
+    model.set_value_trunk_grad(bool(value_trunk_grad))
     actor.eval()
     critic.eval()
     if resuming:
@@ -154,7 +158,6 @@ def train(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dic
         loss_module.kl_bc_coeff.fill_(0.0)
     adv_module = make_advantage(cfg, critic)
     optimizer = make_optimizer(cfg, actor_params, critic_params)
-    all_params = actor_params + critic_params
 
     counters = {"frames": 0, "iterations": 0, "best_driving_score": None, "evals": 0}
     if resuming:
@@ -298,10 +301,15 @@ def train(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dic
                     optimizer.zero_grad(set_to_none=True)
                     if loss.requires_grad:
                         loss.backward()
-                        grad_norm = torch.nn.utils.clip_grad_norm_(
-                            [p for p in all_params if p.requires_grad], float(cfg.optim.max_grad_norm))
+                        # actor and critic groups clipped separately: the critic's large early errors
+                        # must not scale the policy's step down to nothing (or up, through the trunk)
+                        for group in optimizer.param_groups:
+                            params = [p for p in group["params"] if p.requires_grad and p.grad is not None]
+                            if params:
+                                norm = float(torch.nn.utils.clip_grad_norm_(params, float(cfg.optim.max_grad_norm)))
+                                key = f"grad_norm_{group['name']}"
+                                sums[key] = sums.get(key, 0.0) + norm
                         optimizer.step()
-                        sums["grad_norm"] = sums.get("grad_norm", 0.0) + float(grad_norm)
                     for key in ("loss_objective", "loss_critic", "loss_entropy", "loss_switch", "loss_kl_bc",
                                 "kl_approx", "clip_fraction", "entropy", "explained_variance", "switch_loss",
                                 "kl_bc", "ESS"):
