@@ -7,8 +7,13 @@ mirror image that makes "y left" true on screen. Relative headings follow the sa
 positive = pointing to the ego's left.
 
 Cost: lane centre-lines are static within an episode, so they are sampled once per reset (world frame,
-every `lane_sample_spacing` m) and bucketed into square tiles; each step only gathers the tiles near the
-ego and transforms/rasterises with numpy. `ObservationBuilder.build` is the only per-step entry point.
+every `lane_sample_spacing` m) and bucketed into square tiles; each step only gathers the block of tiles
+around the ego's tile (cached per tile) and transforms/rasterises with numpy. `ObservationBuilder.build` is
+the only per-step entry point. Per step the cost is mostly numpy's per-call overhead (a few hundred points
+at most besides the BEV's), so the code favours few numpy calls over fewer element operations: python
+floats for the few-value parts (ego rows, reference points, agent distances), stacked coordinates, in-place
+operations, `take` / `compress` rather than fancy / boolean indexing. Every change to these computations
+must keep the outputs bit-identical (the same floating-point operations in the same order per value).
 
 Fields (float32, shapes with the default `ObservationConfig`):
 
@@ -42,6 +47,7 @@ where absent).
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from collections import deque
@@ -132,12 +138,14 @@ class EgoFrame:
     """World (highway-env, y drawn downwards) -> ego frame (x forward, y left) for one ego pose."""
 
     def __init__(self, x: float, y: float, heading: float) -> None:
-        self.origin = np.array([x, y], dtype=np.float64)
         self.heading = float(heading)
-        self.cos, self.sin = math.cos(heading), math.sin(heading)
-        # row-vector form of x_e = dx cos + dy sin, y_e = dx sin - dy cos (a rotation and a mirror: y left)
-        self._rotation = np.array([[self.cos, self.sin], [self.sin, -self.cos]])
+        self.cos, self.sin = c, s = math.cos(heading), math.sin(heading)
+        # origin and the row-vector form of x_e = dx cos + dy sin, y_e = dx sin - dy cos (a rotation and a
+        # mirror: y left), from one array
+        pose = np.array([[x, y], [c, s], [s, -c]], dtype=np.float64)
+        self.origin, self._rotation = pose[0], pose[1:]
         self._offset = self.origin @ self._rotation
+        self.offset: tuple[float, float] = tuple(self._offset.tolist())  # (python floats)
 
     def points(self, xy: np.ndarray) -> np.ndarray:
         """[..., 2] world positions [m] -> [..., 2] ego-frame positions [m]."""
@@ -147,6 +155,16 @@ class EgoFrame:
         """World x, y arrays [m] -> ego-frame x, y arrays (as `points`, on separate contiguous coordinates:
         numpy's broadcasting over a trailing axis of 2 is several times slower)."""
         return x * self.cos + y * self.sin - self._offset[0], x * self.sin - y * self.cos - self._offset[1]
+
+    def xy_stacked(self, xy: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """World x, y stacked on the first axis [2, ...] -> ego-frame x, y into `out` [2, ...]: the operations of
+        `xy` (x cos + y sin - o_x and x sin + y (-cos) - o_y, which is x sin - y cos - o_y exactly) in three
+        numpy calls (cheaper on small arrays; on large ones `xy` is faster)."""
+        ones = (1,) * (xy.ndim - 1)
+        prod = xy[None] * self._rotation.reshape(2, 2, *ones)  # [out coord, in coord, ...]
+        np.add(prod[:, 0], prod[:, 1], out=out)
+        out -= self._offset.reshape(2, *ones)
+        return out
 
     def vectors(self, vxy: np.ndarray) -> np.ndarray:
         """[..., 2] world vectors (e.g. velocities [m/s]) -> ego-frame vectors."""
@@ -160,7 +178,7 @@ class EgoFrame:
         rel += np.pi
         rel %= 2 * np.pi
         rel -= np.pi
-        return np.negative(rel, out=rel)
+        return np.negative(rel, out=rel)  # (not pi - rel: that is +0 where -(rel - pi) is -0)
 
 
 @functools.cache
@@ -190,6 +208,29 @@ def _sample_lane(lane: Any, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     xy = np.array([lane.position(float(v), 0.0) for v in s], dtype=np.float64).reshape(-1, 2)
     heading = np.array([lane.heading_at(float(v)) for v in s], dtype=np.float64)
     return xy, heading
+
+
+class _Block:
+    """The lane samples of a block of tiles, in tile order then sample index order, and their lane runs.
+
+    Runs: stretches of consecutive block samples on one lane (a lane crossing several tiles has several runs).
+    Runs are disjoint intervals of block positions, so comparing two runs' positions compares the positions of
+    every sample in them: `_map` picks lanes from per-run minima with the same tie-breaking as a stable sort.
+    """
+
+    __slots__ = ("idx", "x", "y", "s", "stamp_x", "stamp_y", "run_starts", "run_bounds", "run_lane")
+
+    # (For the common single-span block the arrays are views of the lane cache's tile-sorted arrays.)
+
+    def __init__(
+        self, idx: np.ndarray, x: np.ndarray, y: np.ndarray, s: np.ndarray, stamp_x: np.ndarray,
+        stamp_y: np.ndarray, runs: list[int], run_lane: list[int],
+    ) -> None:
+        self.idx, self.x, self.y, self.s = idx, x, y, s  # [B] sample indices, world x, y [m], s along the lane [m]
+        self.stamp_x, self.stamp_y = stamp_x, stamp_y  # [B, A] world x, y of their drivable-area stamps [m]
+        self.run_starts = np.array(runs, dtype=np.int64)  # [R] block position of each run's first sample
+        self.run_bounds = list(zip(runs, runs[1:] + [len(idx)]))  # [R] (start, end) block positions
+        self.run_lane = run_lane  # [R] lane of each run
 
 
 class LaneCache:
@@ -224,59 +265,110 @@ class LaneCache:
         self.lengths = np.asarray(lengths)  # [L] m
         self.lane_of = np.repeat(np.arange(len(self.lanes)), np.diff(self.offsets))  # [N]
         self.normal = np.stack((-np.sin(self.heading), np.cos(self.heading)), axis=-1)  # [N, 2] world "right"
-        # Drivable-area stamps: per sample, points across the lane every ~0.5 m (a 4 m lane: 9 points) [N, A, 2].
-        across = self.widths[self.lane_of][:, None] * np.linspace(-0.5, 0.5, STAMPS_ACROSS)[None, :]  # [N, A] m
-        self.stamps = self.xy[:, None, :] + across[..., None] * self.normal[:, None, :]
-        # the same as contiguous per-coordinate arrays (per-step transforms run on these) [N] / [N, A] m
+        # the same as contiguous per-coordinate arrays (per-step transforms run on these) [N] m
         self.x, self.y = np.ascontiguousarray(self.xy[:, 0]), np.ascontiguousarray(self.xy[:, 1])
-        self.stamp_x = np.ascontiguousarray(self.stamps[..., 0])
-        self.stamp_y = np.ascontiguousarray(self.stamps[..., 1])
         # how far a sample's stamps reach from its centre, + 1 m margin (BEV window pre-filter) [N] m
         self.margin = 0.5 * self.widths[self.lane_of] + 1.0
         self.max_margin = float(self.margin.max()) if len(self.margin) else 1.0
         self.n_samples = np.diff(self.offsets)  # [L]
         self.length_hi = self.lengths + 1e-6  # [L] m, last valid s of each lane (map points)
+        # per lane: (last valid s [m] of its map points, index of its last sample, index of its first sample),
+        # as one float64 table [L, 3] so that `_map` gathers the selected lanes' rows at once (exact integers)
+        self.lane_table = np.stack((self.length_hi, self.n_samples - 1.0, self.offsets[:-1]), axis=-1)
+        # x, y, heading of every sample [3, N] (one gather for the map points)
+        self.xyh = np.stack((self.x, self.y, self.heading))
         tiles = np.floor(self.xy / tile_size).astype(np.int64)
         keys = tiles[:, 0] * 1_000_003 + tiles[:, 1]
         self._order = np.argsort(keys, kind="stable")
         sorted_keys = keys[self._order]
         unique, starts = np.unique(sorted_keys, return_index=True)
         ends = np.append(starts[1:], len(sorted_keys))
-        self._tiles = {int(k): (int(a), int(b)) for k, a, b in zip(unique, starts, ends)}
-        # tile block (x0, x1, y0, y1) -> (sample indices, their positions); the ego stays in a block for many steps
-        self._blocks: dict[tuple[int, int, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        # Tiles sorted by key = (ix, iy) lexicographically, their samples contiguous in `_order`: the tiles
+        # ix, y0..y1 of one tile column are one contiguous span of the sorted samples (found by bisection).
+        self._tile_keys: list[int] = unique.tolist()
+        self._tile_starts: list[int] = starts.tolist()
+        self._tile_ends: list[int] = ends.tolist()
+        # per-sample arrays in that order: a block of tiles is a few contiguous spans of them (sequential reads)
+        self._sorted_x, self._sorted_y, self._sorted_s = self.x[self._order], self.y[self._order], self.s[self._order]
+        # Drivable-area stamps of the sorted samples: points across the lane every ~0.5 m (a 4 m lane: 9
+        # points), world x and y [N, A] m each.
+        order = self._order
+        across = self.widths[self.lane_of[order]][:, None] * np.linspace(-0.5, 0.5, STAMPS_ACROSS)[None, :]
+        normal = self.normal[order]
+        self._sorted_stamp_x = self._sorted_x[:, None] + across * normal[:, 0:1]
+        self._sorted_stamp_y = self._sorted_y[:, None] + across * normal[:, 1:2]
+        # runs of the sorted samples: position of every lane change (or tile change: tiles are sorted by
+        # sample index, hence by lane, within themselves), and the lane of each run
+        sorted_lane = self.lane_of[self._order]
+        run_starts = np.flatnonzero(sorted_lane[1:] != sorted_lane[:-1]) + 1
+        self._run_starts: list[int] = [0] + run_starts.tolist()
+        self._run_lane: list[int] = sorted_lane[self._run_starts].tolist() if len(sorted_lane) else []
+        # tile block (x0, x1, y0, y1) -> _Block (see `nearby`: the ego keeps a block while it stays in a tile)
+        self._blocks: dict[tuple[int, int, int, int], _Block] = {}
 
-    def _block(self, key: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _block(self, key: tuple[int, int, int, int]) -> _Block:
         block = self._blocks.get(key)
         if block is None:
             x0, x1, y0, y1 = key
-            parts = []
+            keys, run_starts = self._tile_keys, self._run_starts
+            spans: list[list[int]] = []  # [start, end) in the sorted samples, one per tile column (merged if adjacent)
             for ix in range(x0, x1 + 1):
-                for iy in range(y0, y1 + 1):
-                    span = self._tiles.get(ix * 1_000_003 + iy)
-                    if span is not None:
-                        parts.append(self._order[span[0] : span[1]])
-            idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
-            block = self._blocks[key] = (idx, self.x[idx], self.y[idx])
+                lo = bisect.bisect_left(keys, ix * 1_000_003 + y0)
+                hi = bisect.bisect_right(keys, ix * 1_000_003 + y1)
+                if lo < hi:
+                    a, b = self._tile_starts[lo], self._tile_ends[hi - 1]
+                    if spans and spans[-1][1] == a:
+                        spans[-1][1] = b
+                    else:
+                        spans.append([a, b])
+            # the sorted samples' runs clipped to each span, in block positions
+            runs: list[int] = []
+            run_lane: list[int] = []
+            n = 0
+            for a, b in spans:
+                first = bisect.bisect_right(run_starts, a) - 1  # the run holding sample a
+                last = bisect.bisect_left(run_starts, b)  # runs first..last-1 meet [a, b)
+                runs.append(n)
+                runs.extend(r - a + n for r in run_starts[first + 1 : last])
+                run_lane.extend(self._run_lane[first:last])
+                n += b - a
+            if len(spans) == 1:  # (the common case: views)
+                (a, b), = spans
+                arrays = tuple(v[a:b] for v in self._sorted_arrays())
+            else:
+                arrays = tuple(
+                    np.concatenate([v[a:b] for a, b in spans]) if spans else v[:0]
+                    for v in self._sorted_arrays()
+                )
+            block = self._blocks[key] = _Block(*arrays, runs, run_lane)
         return block
+
+    def _sorted_arrays(self) -> tuple[np.ndarray, ...]:
+        return (self._order, self._sorted_x, self._sorted_y, self._sorted_s, self._sorted_stamp_x,
+                self._sorted_stamp_y)
+
+    def nearby(self, position: np.ndarray, radius: float) -> tuple[_Block, np.ndarray, np.ndarray, np.ndarray]:
+        """The tile block around `position` (world), its samples' offsets dx, dy [B] (m, world axes) from it and
+        their squared distances [B] (m²) to it; the samples within `radius` m are those with d2 <= radius²."""
+        t = self.tile_size
+        px, py = float(position[0]), float(position[1])
+        # The tiles within n = ceil(radius / t) tiles of the position's tile hold every sample within `radius`;
+        # keyed by the position's tile, the block changes only when the position changes tile. (A block is a
+        # superset of the samples within the radius, in tile order: the builder's results are the same for any.)
+        n = math.ceil(radius / t)
+        kx, ky = math.floor(px / t), math.floor(py / t)
+        block = self._block((kx - n, kx + n, ky - n, ky + n))
+        dx = block.x - px
+        dy = block.y - py
+        d2 = dx * dx
+        d2 += dy * dy  # squared distance (the same sum as ((xy - p) ** 2).sum(-1))
+        return block, dx, dy, d2
 
     def near_d2(self, position: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """Indices of the samples within `radius` m of `position` (world), and their squared distances [m²]."""
-        t = self.tile_size
-        px, py = float(position[0]), float(position[1])
-        key = (
-            math.floor((px - radius) / t), math.floor((px + radius) / t),
-            math.floor((py - radius) / t), math.floor((py + radius) / t),
-        )
-        idx, x, y = self._block(key)
-        dx = x - px
-        dy = y - py
-        dx *= dx
-        dy *= dy
-        dx += dy  # squared distance (the same sum as ((xy - p) ** 2).sum(-1))
-        keep = dx <= radius * radius
-        d2 = dx
-        return idx[keep], d2[keep]
+        block, _, _, d2 = self.nearby(position, radius)
+        keep = d2 <= radius * radius
+        return block.idx[keep], d2[keep]
 
     def near(self, position: np.ndarray, radius: float) -> np.ndarray:
         """Indices of the samples within `radius` m of `position` (world)."""
@@ -287,8 +379,8 @@ class LaneCache:
 class _Frame:
     """World state at one policy step."""
 
-    ego: np.ndarray  # [x m, y m, heading rad, vx m/s, vy m/s]
-    ego_features: np.ndarray  # [speed, yaw rate, acceleration, lateral offset] (ego-frame signs)
+    ego: tuple[float, float, float, float, float]  # x m, y m, heading rad, vx m/s, vy m/s
+    ego_features: tuple[float, float, float, float]  # speed, yaw rate, acceleration, lateral offset (ego-frame signs)
     ids: np.ndarray  # [N] int64 stable vehicle ids
     states: np.ndarray  # [N, 5] x, y, heading, vx, vy (world)
     sizes: np.ndarray  # [N, 2] length, width [m]
@@ -302,20 +394,25 @@ class _Frame:
     id_list: list[int] | None = None  # `ids` as a list (the next frame reuses ids, sizes, row_of if unchanged)
     foot_local: tuple[np.ndarray, np.ndarray] | None = None  # vehicle-frame footprint x, y [N, F] (m), from sizes
     n_boxes: int = 0  # N + O
+    state_rows: list[tuple[float, ...]] | None = None  # `states` as python rows (agent distances, agents_world)
 
 
-def _vehicle_states(objects: list[Any], sizes: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+def _state_rows(objects: list[Any]) -> list[tuple[float, float, float, float, float]]:
+    """(x, y, heading, vx, vy) of each object (world), python floats."""
+    rows = []
+    cos, sin = math.cos, math.sin
+    for o in objects:
+        x, y = o.position.tolist()
+        heading, speed = o.heading, o.speed
+        rows.append((x, y, float(heading), float(speed * cos(heading)), float(speed * sin(heading))))
+    return rows
+
+
+def _vehicle_states(objects: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+    """States [n, 5] (as `_state_rows`) and sizes [n, 2] (length, width, m) of objects."""
     if not objects:
         return np.zeros((0, 5)), np.zeros((0, 2))
-    states = np.array(
-        [
-            (o.position[0], o.position[1], o.heading, o.speed * math.cos(o.heading), o.speed * math.sin(o.heading))
-            for o in objects
-        ],
-        dtype=np.float64,
-    )
-    if not sizes:
-        return states, None
+    states = np.array(_state_rows(objects), dtype=np.float64)
     return states, np.array([(o.LENGTH, o.WIDTH) for o in objects], dtype=np.float64)
 
 
@@ -342,6 +439,16 @@ class ObservationBuilder:
         self.map_offsets = c.map_start + c.map_spacing * np.arange(c.map_points)  # [P] m
         self.ref_distances = c.ref_spacing * (1 + np.arange(c.ref_points))  # [R] m
         self._frame_base = np.arange(c.history, dtype=np.int64) * (BEV_CHANNELS * c.bev_rows * c.bev_cols)
+        self._layouts: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}  # see `_footprint_layout`
+        # padded grid cell (see `_cells`) -> grid cell row * W + col, -1 for the border cells
+        grid = np.full((c.bev_rows + 2, c.bev_cols + 2), -1, dtype=np.int64)
+        grid[: c.bev_rows, : c.bev_cols] = np.arange(c.bev_rows * c.bev_cols).reshape(c.bev_rows, c.bev_cols)
+        self._grid_cell = grid.reshape(-1)
+        # the BEV window in the ego frame: centre, half sizes and farthest corner distance (m)
+        (x0, x1), (y0, y1) = c.bev_x_range, c.bev_y_range
+        self._window_centre = (0.5 * (x0 + x1), 0.5 * (y0 + y1))
+        self._window_half = (0.5 * abs(x1 - x0), 0.5 * abs(y0 - y1))
+        self._window_reach = math.hypot(max(abs(x0), abs(x1)), max(abs(y0), abs(y1)))
         self.lanes: LaneCache | None = None
         self.frames: deque[_Frame] = deque(maxlen=c.history)
         self._ids: dict[int, int] = {}
@@ -351,8 +458,12 @@ class ObservationBuilder:
         self.command = COMMAND_FOLLOW
         self._objects = None
         self._objects_alive = ()
-        self._aranges = np.arange(0, dtype=np.int64)
         self._local: tuple[Any, Any] = (None, None)  # (ego lane, its local coordinates) of the last snapshot
+        self._no_obstacles = (np.zeros((0, 5)), np.zeros((0, 2)))  # (obstacle states, sizes) of roads without any
+        self._straights: dict[int, tuple[Any, tuple | None]] = {}  # see `_straight` (per episode)
+        self._ref_distance_list: list[float] = self.ref_distances.tolist()
+        # per agent feature 1..4 (x, y, vx, vy): the clip bound
+        self._agent_bounds = np.array([POSITION_CLIP, POSITION_CLIP, VELOCITY_CLIP, VELOCITY_CLIP])
 
     # ------------------------------------------------------------------ episode bookkeeping
     def reset(self, env: Any) -> dict[str, np.ndarray]:
@@ -363,6 +474,7 @@ class ObservationBuilder:
         self._objects_alive: tuple = ()
         self._ids = {}
         self._alive = []
+        self._straights = {}
         self._dt = 1.0 / float(env.config["policy_frequency"])
         self._route = self._initial_route(env)
         self.command = self._route_command(env)
@@ -395,31 +507,35 @@ class ObservationBuilder:
         ego = env.vehicle
         heading = float(ego.heading)
         speed = float(ego.speed)
-        ego_state = np.array([ego.position[0], ego.position[1], heading, speed * math.cos(heading), speed * math.sin(heading)])
+        x, y = ego.position.tolist()
+        ego_state = (x, y, heading, speed * math.cos(heading), speed * math.sin(heading))
         if previous is None:
             yaw_rate, accel = 0.0, 0.0
         else:
-            yaw_rate = -(((heading - float(previous.ego[2])) + math.pi) % (2 * math.pi) - math.pi) / self._dt  # + = left
-            accel = (speed - float(previous.ego_features[0])) / self._dt
+            yaw_rate = -(((heading - previous.ego[2]) + math.pi) % (2 * math.pi) - math.pi) / self._dt  # + = left
+            accel = (speed - previous.ego_features[0]) / self._dt
         local = ego.lane.local_coordinates(ego.position)
         self._local = (ego.lane, local)  # (reused by _ref_points when the target lane is this lane)
         lateral = -float(local[1])  # highway-env's r is positive to the right
-        ego_features = np.array(
-            [
-                _clamp(speed, SPEED_CLIP),
-                _clamp(yaw_rate, YAW_RATE_CLIP),
-                _clamp(accel, ACCEL_CLIP),
-                _clamp(lateral, LATERAL_OFFSET_CLIP),
-            ]
+        ego_features = (
+            _clamp(speed, SPEED_CLIP),
+            _clamp(yaw_rate, YAW_RATE_CLIP),
+            _clamp(accel, ACCEL_CLIP),
+            _clamp(lateral, LATERAL_OFFSET_CLIP),
         )
         others = [v for v in env.road.vehicles if v is not ego]
-        id_list = [self._vehicle_id(v) for v in others]
+        ids_of = self._ids
+        id_list = [ids_of.get(id(v), -1) for v in others]
+        if -1 in id_list:  # (new vehicles)
+            id_list = [self._vehicle_id(v) for v in others]
+        rows = _state_rows(others)  # (also kept as python floats: agent distances, agents_world)
         if previous is not None and previous.id_list == id_list and id_list:
             # the same vehicles as the last frame: their ids, sizes and footprint template are unchanged
-            states = _vehicle_states(others, sizes=False)[0]
+            states = np.array(rows, dtype=np.float64)
             ids, sizes, row_of, foot_local = previous.ids, previous.sizes, previous.row_of, previous.foot_local
         else:
-            states, sizes = _vehicle_states(others)
+            states = np.array(rows, dtype=np.float64) if rows else np.zeros((0, 5))
+            sizes = np.array([(o.LENGTH, o.WIDTH) for o in others], dtype=np.float64) if others else np.zeros((0, 2))
             ids = np.array(id_list, dtype=np.int64)
             row_of = dict(zip(id_list, range(len(id_list))))
             foot_local = self._foot_local(sizes)
@@ -438,7 +554,7 @@ class ObservationBuilder:
             footprint_y = (footprint_y.ravel(), o_y)
             velocity = (states[:, 3:5], o_v)
         else:
-            obstacles, obstacle_sizes = np.zeros((0, 5)), np.zeros((0, 2))
+            obstacles, obstacle_sizes = self._no_obstacles
             footprint_x, footprint_y, velocity = (footprint_x.ravel(),), (footprint_y.ravel(),), (states[:, 3:5],)
         return _Frame(
             ego=ego_state,
@@ -454,7 +570,8 @@ class ObservationBuilder:
             footprint_velocity=velocity,
             id_list=id_list,
             foot_local=foot_local,
-            n_boxes=len(states) + len(obstacles),
+            n_boxes=len(rows) + len(obstacles),
+            state_rows=rows,
         )
 
     def _foot_local(self, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -466,187 +583,277 @@ class ObservationBuilder:
     ) -> tuple[np.ndarray, np.ndarray]:
         """World x, y [n, F] of the footprint points of boxes [n, >=3] (x, y, heading) of sizes [n, 2] (m)."""
         lx, ly = self._foot_local(sizes) if local is None else local  # [n, F] vehicle frame (m)
-        ch, sh = np.cos(boxes[:, 2:3]), np.sin(boxes[:, 2:3])
-        return boxes[:, 0:1] + lx * ch - ly * sh, boxes[:, 1:2] + lx * sh + ly * ch
+        # x = (bx + lx cos h) - ly sin h and y = (by + lx sin h) + ly cos h, both at once: [2, n, F]
+        cs = np.empty((2, len(boxes), 1))
+        np.cos(boxes[:, 2:3], cs[0])
+        np.sin(boxes[:, 2:3], cs[1])
+        xy = lx * cs  # [lx cos h, lx sin h]
+        xy += boxes[:, None, 0:2].transpose(2, 0, 1)  # + [bx, by]
+        ly_cs = ly * cs  # [ly cos h, ly sin h]
+        xy[0] -= ly_cs[1]
+        xy[1] += ly_cs[0]
+        return xy[0], xy[1]
 
     # ------------------------------------------------------------------ the observation
     def _observe(self, env: Any) -> dict[str, np.ndarray]:
         c = self.config
         now = self.frames[-1]
-        frame = EgoFrame(now.ego[0], now.ego[1], now.ego[2])
+        x, y, heading = now.ego[0], now.ego[1], now.ego[2]
+        frame = EgoFrame(x, y, heading)
         out: dict[str, np.ndarray] = {}
         out["ego"] = self._ego(frame)
         agents, agents_world, agent_ids = self._agents(frame)
         out["agents"], out["agents_world"], out["agent_ids"] = agents, agents_world, agent_ids
-        near, near_d2 = self.lanes.near_d2(frame.origin, c.map_radius)
-        out["bev"] = self._bev(frame, near)
-        out["map"] = self._map(frame, near, near_d2)
-        command = np.zeros(N_COMMANDS, dtype=np.float32)
-        command[self.command] = 1.0
+        block, dx, dy, d2 = self.lanes.nearby((x, y), c.map_radius)
+        out["bev"] = self._bev(frame, block, dx, dy, d2)
+        out["map"] = self._map(frame, block, d2)
+        command = np.array([float(i == self.command) for i in range(N_COMMANDS)], dtype=np.float32)
         out["nav"] = {"command": command, "ref_points": self._ref_points(env, frame)}
-        out["ego_world"] = np.array([now.ego[0], now.ego[1], (now.ego[2] + np.pi) % (2 * np.pi) - np.pi], dtype=np.float32)
+        out["ego_world"] = np.array([x, y, (heading + math.pi) % (2 * math.pi) - math.pi], dtype=np.float32)
         return out
 
     def _ego(self, frame: EgoFrame) -> np.ndarray:
         rows = []
-        two_pi, pi, heading = 2 * np.pi, np.pi, frame.heading
+        two_pi, pi, heading = 2 * math.pi, math.pi, frame.heading
         for f in self.frames:
-            rel = -(((float(f.ego[2]) - heading) + pi) % two_pi - pi)
+            rel = -(((f.ego[2] - heading) + pi) % two_pi - pi)
             speed, yaw_rate, accel, lateral = f.ego_features
             rows.append((speed, math.cos(rel), math.sin(rel), yaw_rate, accel, lateral))
-        return np.asarray(rows, dtype=np.float32)
+        return np.array(rows, dtype=np.float32)
 
     def _agents(self, frame: EgoFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = self.config
         K, T = c.agents_count, c.history
         agents = np.zeros((K, T, AGENT_FEATURES), dtype=np.float32)
         agents_world = np.zeros((K, 3), dtype=np.float32)
-        agent_ids = np.full(K, -1, dtype=np.int64)
         now = self.frames[-1]
-        if len(now.ids) == 0:
-            return agents, agents_world, agent_ids
-        d = now.states[:, :2] - frame.origin
-        d2 = (d * d).sum(-1).tolist()
+        state_rows = now.state_rows
+        if not state_rows:
+            return agents, agents_world, np.array([-1] * K, dtype=np.int64)
+        # squared distances to the ego in python floats (the same operations as ((states[:, :2] - origin)²).sum(-1))
+        ox, oy = now.ego[0], now.ego[1]
+        d2 = []
+        for r in state_rows:
+            dx, dy = r[0] - ox, r[1] - oy
+            d2.append(dx * dx + dy * dy)
         # a stable sort by squared distance (as np.argsort(kind="stable"); python's sort is cheaper on a few values)
         order = sorted(range(len(d2)), key=d2.__getitem__)[:K]
-        slot_ids = now.ids[order]
-        n = len(slot_ids)
-        agent_ids[:n] = slot_ids
-        chosen = now.states[order]
-        agents_world[:n, :2] = chosen[:, :2]
-        agents_world[:n, 2] = wrap_to_pi(chosen[:, 2])
+        n = len(order)
+        keys = [now.id_list[i] for i in order]  # slot vehicles' ids
+        agent_ids = np.array(keys + [-1] * (K - n), dtype=np.int64)
+        pi, two_pi = math.pi, 2 * math.pi
+        agents_world[:n] = [(r[0], r[1], (r[2] + pi) % two_pi - pi) for r in map(state_rows.__getitem__, order)]
         # all frames at once: rows of the slot vehicles in every frame (python dict look-ups, K x T of them)
         cells, rows, base = [], [], 0  # cells: flat (slot, time) index k * T + t
-        keys = slot_ids.tolist()
+        row_of_now = now.row_of
+        every = all(f.row_of is row_of_now for f in self.frames)  # every slot vehicle in every frame
         for t, f in enumerate(self.frames):
-            row_of = f.row_of
-            for k, vid in enumerate(keys):
-                r = row_of.get(vid)
-                if r is not None:
-                    cells.append(k * T + t)
-                    rows.append(base + r)
+            if f.row_of is row_of_now:  # the same vehicles in the same rows as now: every slot is there
+                if not every:
+                    cells.extend(range(t, n * T, T))
+                rows.extend([base + r for r in order])
+            else:
+                row_of = f.row_of
+                for k, vid in enumerate(keys):
+                    r = row_of.get(vid)
+                    if r is not None:
+                        cells.append(k * T + t)
+                        rows.append(base + r)
             base += len(f.ids)
-        states = np.concatenate([f.states for f in self.frames])[rows]  # [n_hit, 5]
+        states = np.concatenate([f.states for f in self.frames]).take(rows, axis=0)  # [n_hit, 5]
         feats = np.empty((len(rows), AGENT_FEATURES))
         feats[:, 0] = 1.0
-        feats[:, 1:3] = _clip(frame.points(states[:, :2]), POSITION_CLIP)
-        feats[:, 3:5] = _clip(frame.vectors(states[:, 3:5]), VELOCITY_CLIP)
+        np.subtract(states[:, :2] @ frame._rotation, frame._offset, out=feats[:, 1:3])  # (= frame.points)
+        feats[:, 3:5] = frame.vectors(states[:, 3:5])
+        # x, y to +-POSITION_CLIP, vx, vy to +-VELOCITY_CLIP in one pass each
+        np.minimum(feats[:, 1:5], self._agent_bounds, out=feats[:, 1:5])
+        np.maximum(feats[:, 1:5], -self._agent_bounds, out=feats[:, 1:5])
         rel = frame.headings(states[:, 2])
         np.cos(rel, out=feats[:, 5])
         np.sin(rel, out=feats[:, 6])
-        agents.reshape(K * T, AGENT_FEATURES)[cells] = feats
+        if every:  # rows in (t, k) order: every (k, t) cell
+            agents[:n] = feats.reshape(T, n, AGENT_FEATURES).transpose(1, 0, 2)
+        else:
+            agents.reshape(K * T, AGENT_FEATURES)[cells] = feats
         return agents, agents_world, agent_ids
 
-    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ego-frame x, y [n] -> (flat cell index row * W + col, inside) of the BEV grid."""
-        c = self.config
-        row = x - c.bev_x_range[0]
-        row *= 1.0 / self.cell_x
-        row = np.floor(row, out=row).astype(np.int64)
-        col = c.bev_y_range[0] - y
-        if self.cell_y != 1.0:  # (x * 1.0 is x: skip the no-op multiply of the default 1 m columns)
-            col *= 1.0 / self.cell_y
-        col = np.floor(col, out=col).astype(np.int64)
-        # negative cells become huge unsigned numbers: one comparison per axis
-        inside = (row.view(np.uint64) < c.bev_rows) & (col.view(np.uint64) < c.bev_cols)
-        row *= c.bev_cols
-        row += col
-        return row, inside
+    def _cells(self, frame: EgoFrame, points: np.ndarray) -> np.ndarray:
+        """World x, y [2, n] (m; a fresh array, overwritten) -> flat cell indices [n] in a padded grid.
 
-    def _bev(self, frame: EgoFrame, near: np.ndarray) -> np.ndarray:
+        The points go to the ego frame (the operations of `EgoFrame.xy`, in place) and then to cells. The padded
+        grid has rows of W + 2 cells (cell (row, col) at row * (W + 2) + col) and H + 2 rows: rows and columns
+        are clipped to [-1, H] and [-1, W], so every point outside the grid lands on a border cell (a spare
+        column W or W + 1, rows H and H + 1, or, for row -1, a negative index: numpy counts it from the end, i.e.
+        from the last two rows) and the interior cells are exactly the grid's. Clipping the floored floats
+        before one integer cast keeps the same cells as flooring to integers and bounds-testing them.
+        """
+        c = self.config
+        x, y = points
+        x_sin = x * frame.sin
+        x *= frame.cos
+        x += y * frame.sin
+        x -= frame._offset[0]  # ego x = x cos + y sin - o_x
+        y *= frame.cos
+        np.subtract(x_sin, y, out=y)
+        y -= frame._offset[1]  # ego y = x sin - y cos - o_y
+        x -= c.bev_x_range[0]
+        x *= 1.0 / self.cell_x  # row (before flooring)
+        np.subtract(c.bev_y_range[0], y, out=y)
+        if self.cell_y != 1.0:  # (y * 1.0 is y: skip the no-op multiply of the default 1 m columns)
+            y *= 1.0 / self.cell_y  # col (before flooring)
+        np.floor(points, out=points)
+        np.maximum(points, -1.0, out=points)
+        if c.bev_rows == c.bev_cols:
+            np.minimum(points, float(c.bev_rows), out=points)
+        else:
+            np.minimum(x, float(c.bev_rows), out=x)
+            np.minimum(y, float(c.bev_cols), out=y)
+        x *= c.bev_cols + 2.0
+        x += y  # (exact: small integers)
+        return x.astype(np.int64)
+
+    def _bev(self, frame: EgoFrame, block: _Block, dx: np.ndarray, dy: np.ndarray, d2: np.ndarray) -> np.ndarray:
+        """`block`: the tile block around the ego, `dx`, `dy`, `d2`: its samples' offsets [B] (m, world axes, may
+        be overwritten) and squared distances [B] (m²) from the ego."""
         c = self.config
         T, H, W = c.history, c.bev_rows, c.bev_cols
-        bev = np.zeros((T, BEV_CHANNELS, H, W), dtype=np.float32)
+        S = (H + 2) * (W + 2)  # cells of one padded grid (see `_cells`)
         frames = self.frames
         # Channel 3, drivable area: the cached stamps across each nearby lane sample (lanes are static, so every
         # frame drawn in the current ego frame has the same drivable area). Channels 0-2: footprints (cached per
         # frame in world coordinates) of all frames. Both point sets go through one transform and one cell pass.
         parts_x, parts_y = [], []
         n_stamps = 0
-        if len(near):
-            # only the samples whose stamps can reach the window (half a lane width + 1 m margin)
+        if len(d2):
+            # Only the samples whose stamps can reach the window (half a lane width + 1 m margin): those in the
+            # world-axes bounding box of the window grown by the margin (the window itself when the ego heads
+            # along a world axis). A superset is harmless: stamps outside the grid land on border cells.
             lanes = self.lanes
-            # (a superset is harmless: stamps outside the grid are dropped by `_cells`; one margin for all lanes)
-            cx, cy = frame.xy(lanes.x[near], lanes.y[near])
             margin = lanes.max_margin
-            in_window = (
-                (cx >= c.bev_x_range[0] - margin) & (cx <= c.bev_x_range[1] + margin)
-                & (cy <= c.bev_y_range[0] + margin) & (cy >= c.bev_y_range[1] - margin)
-            )
-            chosen = near[in_window]
-            parts_x.append(lanes.stamp_x[chosen].ravel())
-            parts_y.append(lanes.stamp_y[chosen].ravel())
-            n_stamps = len(chosen) * STAMPS_ACROSS
-        counts = [f.n_boxes for f in frames]
+            (cx, cy), (hx, hy) = self._window_centre, self._window_half
+            cos, sin = frame.cos, frame.sin
+            ac, as_ = abs(cos), abs(sin)
+            half_x, half_y = hx * ac + hy * as_ + margin, hx * as_ + hy * ac + margin  # the box's half sizes
+            dx -= cx * cos + cy * sin  # offsets from the window centre (world axes; ego y is mirrored)
+            dy -= cx * sin - cy * cos
+            dx *= dx  # (squares: compared with the squared half sizes)
+            dy *= dy
+            in_window = dx <= half_x * half_x
+            in_window &= dy <= half_y * half_y
+            if self._window_reach + margin > c.map_radius:
+                # (else every sample within the window's reach is within the map radius: no test needed)
+                in_window &= d2 <= c.map_radius * c.map_radius
+            # (compress: cheaper than boolean indexing; the block's stamps are contiguous rows, read in order)
+            parts_x.append(block.stamp_x.compress(in_window, axis=0).ravel())
+            parts_y.append(block.stamp_y.compress(in_window, axis=0).ravel())
+            n_stamps = len(parts_x[0])
+        counts = tuple(f.n_boxes for f in frames)
         n_boxes = sum(counts)
         if n_boxes:
             for f in frames:
                 parts_x.extend(f.footprint_x)
                 parts_y.extend(f.footprint_y)
+        bev = np.zeros((T, BEV_CHANNELS, H, W), dtype=np.float32)
         if not parts_x:
             return bev
-        cell, inside = self._cells(*frame.xy(np.concatenate(parts_x), np.concatenate(parts_y)))
+        n = sum(map(len, parts_x))
+        points = np.empty((2, n))  # world x, y of every stamp and footprint point
+        np.concatenate(parts_x, out=points[0])
+        np.concatenate(parts_y, out=points[1])
+        cell = self._cells(frame, points)  # [n] padded grid cells
         if n_stamps:
-            drivable = np.zeros(H * W, dtype=np.float32)
-            stamp_cell = cell[:n_stamps]
-            drivable[stamp_cell[inside[:n_stamps]]] = 1.0
-            bev[:, 3] = drivable.reshape(H, W)
+            drivable = np.zeros(S, dtype=np.float32)
+            drivable[cell[:n_stamps]] = 1.0
+            bev[:, 3] = drivable[: H * (W + 2)].reshape(H, W + 2)[:, :W]
         if not n_boxes:
             return bev
-        velocity = np.concatenate([part for f in frames for part in f.footprint_velocity])  # [n, 2]
-        n_foot = len(self._FOOT_UX)
+        # footprints: their points on the grid (in point order) at channel 0 of their box's frame
+        grid_cell = self._grid_cell.take(cell[n_stamps:])  # [n_points] row * W + col, -1 off the grid
+        on_grid = grid_cell >= 0
+        point_box, point_base = self._footprint_layout(counts)  # [n_points] box number, its frame's offset
+        flat = grid_cell.compress(on_grid)
+        flat += point_base.compress(on_grid)
+        owner = point_box.compress(on_grid)  # the box of each footprint point on the grid
+        velocity = np.concatenate([part for f in frames for part in f.footprint_velocity])  # [n_boxes, 2]
         rel_v = _clip(frame.vectors(velocity - frames[-1].ego[3:5]) * (1.0 / c.bev_velocity_scale), 1.0)
-        hit = np.flatnonzero(inside[n_stamps:])
-        owner = hit // n_foot  # the box of each footprint point inside the grid
-        flat = cell[n_stamps:][hit]
-        flat += np.repeat(self._frame_base[: len(counts)], counts)[owner]  # channel 0 of the box's frame
-        rel_v = rel_v[owner].T
+        rel_v = rel_v.take(owner, axis=0).T
         out = bev.reshape(-1)
         out[flat] = 1.0
         flat += H * W
-        out[flat] = rel_v[0]
+        out[flat] = rel_v[0]  # (duplicate cells: the last point wins)
         flat += H * W
         out[flat] = rel_v[1]
         return bev
 
-    def _map(self, frame: EgoFrame, near: np.ndarray, near_d2: np.ndarray) -> np.ndarray:
-        """`near`: sample indices within the map radius, `near_d2`: their squared distances to the ego [m²]."""
+    def _footprint_layout(self, counts: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Per footprint point of boxes `counts` per frame [n_boxes * F]: its box number and the offset of channel 0
+        of its frame in the flat bev (cached: the counts rarely change)."""
+        layout = self._layouts.get(counts)
+        if layout is None:
+            if len(self._layouts) >= 64:  # (bounded: a long run meets many vehicle counts)
+                self._layouts.clear()
+            n_foot = len(self._FOOT_UX)
+            box = np.repeat(np.arange(sum(counts), dtype=np.int64), n_foot)
+            base = np.repeat(self._frame_base[: len(counts)], [n * n_foot for n in counts])
+            layout = self._layouts[counts] = (box, base)
+        return layout
+
+    def _map(self, frame: EgoFrame, block: _Block, d2: np.ndarray) -> np.ndarray:
+        """`block`: the tile block around the ego, `d2`: its samples' squared distances to the ego [B] (m²).
+
+        The M lanes nearest the ego, nearest first; a lane's distance is that of its nearest sample within the
+        map radius, ties broken by block position (the first such sample in block order), which also picks the
+        sample each lane's points are measured from (as a stable sort of all nearby samples by distance would).
+        """
         c = self.config
         out = np.zeros((c.map_lanes, c.map_points, MAP_FEATURES), dtype=np.float32)
-        n = len(near)
-        if not n:
+        if not len(d2):
             return out
         lanes = self.lanes
-        order = near[np.argsort(near_d2, kind="stable")]
-        # per lane, the rank (in `order`) of its nearest sample; n where the lane has none nearby
-        first = np.full(len(lanes.lanes), n, dtype=np.int64)
-        np.minimum.at(first, lanes.lane_of[order], self._arange(n))
-        lane = np.argsort(first, kind="stable")[: c.map_lanes]
-        lane = lane[first[lane] < n]  # [m] nearest lanes, nearest first
-        sample = order[first[lane]]  # [m] each lane's sample nearest to the ego
-        m = len(lane)
-        s = lanes.s[sample][:, None] + self.map_offsets  # [m, P] m along each lane
-        valid = (s >= -1e-6) & (s <= lanes.length_hi[lane][:, None])
-        k = np.rint(s / lanes.spacing).astype(np.int64)
-        np.minimum(k, (lanes.n_samples[lane] - 1)[:, None], out=k)
-        np.maximum(k, 0, out=k)
-        k += lanes.offsets[lane][:, None]
-        rel = frame.headings(lanes.heading[k])
-        feats = np.empty((m, c.map_points, MAP_FEATURES))
-        feats[..., 0] = 1.0
-        px, py = frame.xy(lanes.x[k], lanes.y[k])  # [m, P] each
-        feats[..., 1] = _clip(px, POSITION_CLIP)
-        feats[..., 2] = _clip(py, POSITION_CLIP)
-        feats[..., 3] = np.cos(rel)
-        feats[..., 4] = np.sin(rel)
-        feats *= valid[..., None]
-        out[:m] = feats
+        # Per run (a stretch of one lane's samples, runs are disjoint intervals of block positions): its minimum
+        # distance. Runs ordered by (minimum, run position) = a stable sort; a lane's first run in that order
+        # holds its nearest sample (first in block order among equals), and the lanes' order of first appearance
+        # is their order by (distance, block position of that sample).
+        mins = np.minimum.reduceat(d2, block.run_starts).tolist()  # [R] m²
+        r2 = c.map_radius * c.map_radius
+        chosen: list[int] = []  # lanes, nearest first
+        samples: list[int] = []  # block position of each chosen lane's nearest sample
+        for r in sorted(range(len(mins)), key=mins.__getitem__):  # (python's sort is stable)
+            if mins[r] > r2:
+                break  # (this run and all later ones have no sample within the radius)
+            lane_r = block.run_lane[r]
+            if lane_r in chosen:
+                continue
+            a, b = block.run_bounds[r]
+            chosen.append(lane_r)
+            samples.append(a + int(d2[a:b].argmin()))  # argmin: the first of equal minima
+            if len(chosen) == c.map_lanes:
+                break
+        if not chosen:
+            return out
+        m = len(chosen)
+        info = lanes.lane_table.take(chosen, axis=0)  # [m, 3]: last valid s, last sample, first sample of each lane
+        s = block.s.take(samples)[:, None] + self.map_offsets  # [m, P] m along each lane
+        valid = (s >= -1e-6) & (s <= info[:, 0:1])
+        # sample index of each point: rint(s / spacing) clipped to the lane's samples (float64 holds these
+        # integers exactly, so clipping before the integer cast is the same as after)
+        k = np.rint(s / lanes.spacing if lanes.spacing != 1.0 else s)  # (s / 1.0 is s)
+        np.minimum(k, info[:, 1:2], out=k)
+        np.maximum(k, 0.0, out=k)
+        k += info[:, 2:3]
+        xyh = lanes.xyh.take(k.astype(np.int64), axis=1)  # [3, m, P] world x, y, heading of each point
+        # features first (contiguous [m, P] planes), moved last by the final copy; the old layout's
+        # "feats[..., 0] = 1, feats *= valid" is feats[0] = valid and the other features times valid
+        feats = np.empty((MAP_FEATURES, m, c.map_points))
+        feats[0] = valid
+        frame.xy_stacked(xyh[:2], out=feats[1:3])
+        _clip(feats[1:3], POSITION_CLIP)
+        rel = frame.headings(xyh[2])
+        np.cos(rel, out=feats[3])
+        np.sin(rel, out=feats[4])
+        feats[1:] *= valid
+        out[:m] = feats.transpose(1, 2, 0)
         return out
-
-    def _arange(self, n: int) -> np.ndarray:
-        if len(self._aranges) < n:
-            self._aranges = np.arange(max(n, 2 * len(self._aranges)), dtype=np.int64)
-        return self._aranges[:n]
 
     # ------------------------------------------------------------------ navigation
     def _initial_route(self, env: Any) -> list[tuple]:
@@ -686,9 +893,19 @@ class ObservationBuilder:
         _to = sorted(successors)[0]
         return (index[1], _to, _connecting_lane(network, index, index[1], _to))
 
+    def _straight(self, lane: Any) -> tuple[float, float, float, float, float] | None:
+        """(start x, start y, direction x, direction y, length) of a StraightLane as python floats, else None
+        (cached per lane object; the lanes are kept alive by the lane cache)."""
+        key = id(lane)
+        if key not in self._straights:
+            straight = None
+            if type(lane) is _straight_lane():
+                straight = (*lane.start.tolist(), *lane.direction.tolist(), float(lane.length))
+            self._straights[key] = (lane, straight)
+        return self._straights[key][1]
+
     def _ref_points(self, env: Any, frame: EgoFrame) -> np.ndarray:
         c = self.config
-        out = np.zeros((c.ref_points, REF_FEATURES), dtype=np.float32)
         ego = env.vehicle
         network = env.road.network
         index = tuple(getattr(ego, "target_lane_index", None) or ego.lane_index)
@@ -697,14 +914,25 @@ class ObservationBuilder:
         if lane is not cached_lane:
             local = lane.local_coordinates(ego.position)
         s = float(local[0])
-        targets = s + self.ref_distances
-        if type(lane) is _straight_lane() and targets[-1] <= lane.length:
-            # all on the current straight lane (the common case): StraightLane.position, vectorised
-            out[:, 0] = 1.0
-            wx, wy = frame.xy(lane.start[0] + targets * lane.direction[0], lane.start[1] + targets * lane.direction[1])
-            out[:, 1] = _clip(wx, POSITION_CLIP)
-            out[:, 2] = _clip(wy, POSITION_CLIP)
-            return out
+        straight = self._straight(lane)
+        if straight is not None and s + self._ref_distance_list[-1] <= straight[4]:
+            # All on the current straight lane (the common case): StraightLane.position and frame.xy on python
+            # floats (the same operations as on arrays, in the same order; no fused multiply-add in python).
+            sx, sy, ux, uy, _ = straight
+            cos, sin = frame.cos, frame.sin
+            ox, oy = frame.offset
+            bound = POSITION_CLIP
+            rows = []
+            for distance in self._ref_distance_list:
+                target = s + distance
+                wx, wy = sx + target * ux, sy + target * uy
+                rows.append((
+                    1.0,
+                    max(min(wx * cos + wy * sin - ox, bound), -bound),
+                    max(min(wx * sin - wy * cos - oy, bound), -bound),
+                ))
+            return np.array(rows, dtype=np.float32)
+        out = np.zeros((c.ref_points, REF_FEATURES), dtype=np.float32)
         world = []
         for distance in self.ref_distances:
             target = s + distance
