@@ -50,7 +50,7 @@ from __future__ import annotations
 import bisect
 import functools
 import math
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -375,6 +375,55 @@ class LaneCache:
         return self.near_d2(position, radius)[0]
 
 
+def _lane_geometry(lane: Any) -> tuple | None:
+    """Everything `LaneCache` reads from `lane` (centre-line, width, length) as a hashable key, or None for
+    a lane type whose geometry is not keyed here (its cache is then never shared)."""
+    from highway_env.road.lane import CircularLane, SineLane, StraightLane
+
+    kind = type(lane)
+    if kind is StraightLane:
+        return ("straight", *map(float, lane.start), *map(float, lane.end), float(lane.width))
+    if kind is SineLane:
+        return ("sine", *map(float, lane.start), *map(float, lane.end), float(lane.width),
+                float(lane.amplitude), float(lane.pulsation), float(lane.phase))
+    if kind is CircularLane:
+        return ("circular", *map(float, lane.center), float(lane.radius), float(lane.start_phase),
+                float(lane.end_phase), float(lane.direction), float(lane.width))
+    return None
+
+
+_SHARED_LANE_CACHES: "OrderedDict[tuple, LaneCache]" = OrderedDict()
+SHARED_LANE_CACHES_MAX = 8  # road geometries kept per process (least recently used dropped first)
+
+
+def lane_cache_for(network: Any, spacing: float, tile_size: float) -> LaneCache:
+    """The `LaneCache` of `network`, shared by every road of the same geometry in this process.
+
+    highway-env builds a new but identical road at every reset, and sampling it is the dominant cost of a
+    reset (a 4-lane highway: ~6 ms, more than a policy step costs); envs of one process (a SerialEnv worker)
+    share it too. The key is every lane's graph position and exact geometry, so two roads share a cache only
+    if `LaneCache` would compute the same arrays for both; a lane type without a geometry key disables sharing.
+    A cache is read-only after construction apart from its block memo, itself a function of the geometry.
+    """
+    parts = []
+    for _from, tos in network.graph.items():
+        for _to, lanes in tos.items():
+            for lane_id, lane in enumerate(lanes):
+                geometry = _lane_geometry(lane)
+                if geometry is None:
+                    return LaneCache(network, spacing, tile_size)
+                parts.append((_from, _to, lane_id, geometry))
+    key = (float(spacing), float(tile_size), tuple(parts))
+    cache = _SHARED_LANE_CACHES.get(key)
+    if cache is None:
+        cache = _SHARED_LANE_CACHES[key] = LaneCache(network, spacing, tile_size)
+        while len(_SHARED_LANE_CACHES) > SHARED_LANE_CACHES_MAX:
+            _SHARED_LANE_CACHES.popitem(last=False)
+    else:
+        _SHARED_LANE_CACHES.move_to_end(key)
+    return cache
+
+
 @dataclass
 class _Frame:
     """World state at one policy step."""
@@ -468,7 +517,7 @@ class ObservationBuilder:
     # ------------------------------------------------------------------ episode bookkeeping
     def reset(self, env: Any) -> dict[str, np.ndarray]:
         """Cache the (static) lanes of the new episode's road and return the first observation."""
-        self.lanes = LaneCache(env.road.network, self.config.lane_sample_spacing, self.config.tile_size)
+        self.lanes = lane_cache_for(env.road.network, self.config.lane_sample_spacing, self.config.tile_size)
         self.frames.clear()
         self._objects: tuple | None = None
         self._objects_alive: tuple = ()
