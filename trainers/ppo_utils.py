@@ -96,8 +96,10 @@ def validate_config(cfg, model_cfg: Mapping[str, Any] | None = None) -> None:
     need("train.actor_ramp_frames", lambda v: is_int(v) and v >= 0, "an integer >= 0")
     need("collector.frames_per_batch", lambda v: is_int(v) and v > 0, "a positive integer")
     need("collector.num_workers", lambda v: is_int(v) and v >= 1, "an integer >= 1")
-    if cfg.collector.get("envs_per_worker") is not None:
+    per = cfg.collector.get("envs_per_worker")  # absent: 1 (configs written before the key existed)
+    if per is not None:
         need("collector.envs_per_worker", lambda v: is_int(v) and v >= 1, "an integer >= 1")
+    per = per if is_int(per) and per >= 1 else 1  # (a bad value is reported above; the checks below use 1)
     need("collector.async", lambda v: isinstance(v, bool), "true or false")
     need("collector.reset_at_each_iter", lambda v: isinstance(v, bool), "true or false")
     need("collector.max_frames_per_traj", lambda v: is_int(v) and (v == -1 or v > 0), "-1 or a positive integer")
@@ -127,8 +129,6 @@ def validate_config(cfg, model_cfg: Mapping[str, Any] | None = None) -> None:
         if is_int(fpb) and is_int(mbs) and is_int(workers) and fpb > 0 and mbs > 0:
             if mbs > fpb:  # one update per collected batch of frames_per_batch frames
                 problems.append(f"optim.mini_batch_size={mbs}: expected <= collector.frames_per_batch={fpb}")
-            per = cfg.collector.get("envs_per_worker", 1)
-            per = per if is_int(per) and per >= 1 else 1
             # each batch holds whole env steps: frames_per_batch / (envs stepped together) steps per env
             together = per if is_async else per * workers
             if fpb % together:
@@ -148,8 +148,6 @@ def validate_config(cfg, model_cfg: Mapping[str, Any] | None = None) -> None:
         from envs.scenarios import get_scenario
 
         workers = cfg.collector.get("num_workers")
-        per = cfg.collector.get("envs_per_worker", 1)
-        per = per if isinstance(per, int) and per >= 1 else 1
         if isinstance(workers, int) and 0 < workers * per < len(scenarios):
             problems.append(
                 f"env.scenarios has {len(scenarios)} scenarios but collector.num_workers={workers} x "

@@ -163,7 +163,8 @@ def frame_costs(med: dict[str, float], update_s: float, forward_ms: float, args)
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     env_ms = 1e3 / med["torchrl"]
-    worker_ms = env_ms + forward_ms / args.envs_per_worker
+    forward_share_ms = forward_ms / args.envs_per_worker  # one batched forward serves envs_per_worker frames
+    worker_ms = env_ms + forward_share_ms
     update_ms = 1e3 * update_s / args.frames_per_batch
 
     def bound(workers: int) -> float:
@@ -171,7 +172,7 @@ def frame_costs(med: dict[str, float], update_s: float, forward_ms: float, args)
         return min(workers * 1e3 / worker_ms, 1e3 / update_ms, min(cores, workers + 1) * 1e3 / (worker_ms + update_ms))
 
     ppo1_bound, ppo2_bound = bound(1), bound(2)
-    return {"cores": cores, "raw_ms": 1e3 / med["raw"], "env_ms": env_ms, "forward_ms": forward_ms / args.envs_per_worker,
+    return {"cores": cores, "raw_ms": 1e3 / med["raw"], "env_ms": env_ms, "forward_ms": forward_share_ms,
             "update_ms": update_ms, "worker_ms": worker_ms, "ppo1_bound": ppo1_bound, "ppo2_bound": ppo2_bound}
 
 
