@@ -71,18 +71,19 @@ def validate_bc_config(cfg) -> None:
             bad(name, "an integer")
         return int(v)
 
+    def integer_at_least(name: str, low: int, expected: str | None = None) -> None:
+        if integer(name) < low:
+            bad(name, expected or f"an integer >= {low}")
+
     if number("optim.lr") <= 0:
         bad("optim.lr", "a number > 0")
     if number("optim.weight_decay") < 0:
         bad("optim.weight_decay", "a number >= 0")
-    if integer("train.batch_size") < 1:
-        bad("train.batch_size", "an integer >= 1")
-    if integer("train.epochs") < 0:
-        bad("train.epochs", "an integer >= 0")
+    integer_at_least("train.batch_size", 1)
+    integer_at_least("train.epochs", 0)
     if number("train.grad_clip") < 0:
         bad("train.grad_clip", "a number >= 0 (0 = off)")
-    if integer("train.num_threads") < 0:
-        bad("train.num_threads", "an integer >= 0 (0 = leave as is)")
+    integer_at_least("train.num_threads", 0, "an integer >= 0 (0 = leave as is)")
     integer("seed")
     for name in ("loss.action", "loss.waypoint", "loss.switch", "loss.value"):
         if number(name) < 0:
@@ -91,17 +92,12 @@ def validate_bc_config(cfg) -> None:
         bad("loss.gamma", "a discount in [0, 1]")
     if not 0 < number("data.val_fraction") < 1:
         bad("data.val_fraction", "a share in (0, 1)")
-    if integer("dagger.rounds") < 0:
-        bad("dagger.rounds", "an integer >= 0")
+    integer_at_least("dagger.rounds", 0)
     if cfg.dagger.rounds > 0:
-        if integer("dagger.episodes") < 1:
-            bad("dagger.episodes", "an integer >= 1")
-        if integer("dagger.epochs") < 1:
-            bad("dagger.epochs", "an integer >= 1")
-        if integer("dagger.max_steps") < 1:
-            bad("dagger.max_steps", "an integer >= 1")
-        if integer("dagger.repeat") < 1:
-            bad("dagger.repeat", "an integer >= 1")
+        integer_at_least("dagger.episodes", 1)
+        integer_at_least("dagger.epochs", 1)
+        integer_at_least("dagger.max_steps", 1)
+        integer_at_least("dagger.repeat", 1)
         if not list(cfg.dagger.scenarios):
             bad("dagger.scenarios", "a non-empty list of scenario names")
         from envs.scenarios import get_scenario
@@ -113,10 +109,8 @@ def validate_bc_config(cfg) -> None:
 
         for name in cfg.data.default.scenarios:
             get_scenario(name)
-        if integer("data.default.episodes") < 2:
-            bad("data.default.episodes", "an integer >= 2 (episodes are split into train and validation)")
-        if integer("data.default.workers") < 1:
-            bad("data.default.workers", "an integer >= 1")
+        integer_at_least("data.default.episodes", 2, "an integer >= 2 (episodes are split into train and validation)")
+        integer_at_least("data.default.workers", 1)
     if cfg.logger.backend not in ("csv", "tensorboard", "none"):
         bad("logger.backend", "'csv', 'tensorboard' or 'none'")
     if cfg.logger.backend == "tensorboard":
