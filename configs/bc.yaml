@@ -1,5 +1,7 @@
 # Behaviour cloning: python trainers/bc.py data.path=DIR model=expert|dense run_dir=RUN_DIR train.epochs=E
+# Schema (keys, types, meaning): trainers/config/schema.py (BCConfig); checks: trainers/config/validate.py.
 defaults:
+  - bc_schema
   - model: expert
   - _self_
 
@@ -7,6 +9,8 @@ seed: 0
 # One folder per run; in a multirun (-m) each job gets its own (Hydra's job output dir, or
 # RUN_DIR/<job number> when run_dir is given on the command line).
 run_dir: ${hydra:runtime.output_dir}
+resume: false           # continue RUN_DIR/checkpoints/last.pt
+num_threads: 0          # torch threads; 0 = leave as is
 
 data:
   path: null            # TED dataset folder (expertad-collect --out) or a list of them; null -> the default demo set
@@ -22,20 +26,17 @@ data:
 train:
   epochs: 10            # total epochs of the run (a resume continues up to this number)
   batch_size: 64
-  resume: false         # continue RUN_DIR/checkpoints/last.pt
-  grad_clip: 1.0        # max grad norm; 0 = off
-  num_threads: 0        # torch threads; 0 = leave as is
-  progress: true        # tqdm bar
 
 optim:
   lr: 3.0e-4
   weight_decay: 1.0e-4
+  max_grad_norm: 1.0    # 0 = no clipping
 
 loss:
-  action: 1.0           # action cross-entropy
-  waypoint: 0.1         # waypoint L2 [m], masked where the logged future is missing
-  switch: 0.01          # alpha_4 * switch loss (Expert-ADS only)
-  value: 0.0            # critic warm start on discounted returns-to-go; 0 = off
+  action_coeff: 1.0     # action cross-entropy
+  waypoint_coeff: 0.1   # waypoint L2 [m], masked where the logged future is missing
+  switch_coeff: 0.01    # alpha_4 * switch loss (Expert-ADS only)
+  value_coeff: 0.0      # critic warm start on discounted returns-to-go; 0 = off
   gamma: 0.99           # discount of the returns-to-go
 
 dagger:
@@ -48,8 +49,12 @@ dagger:
   repeat: 1             # each round's states enter the aggregate this many times (oversampling)
 
 logger:
-  backend: csv          # csv | tensorboard | none
+  backend: csv          # csv | tensorboard | wandb | none
   exp_name: bc
+  progress_bar: true
+
+checkpoint:
+  interval_epochs: 1    # last.pt every so many epochs (and at the end / on Ctrl-C); best.pt on improvement
 
 hydra:
   run:

@@ -1,5 +1,10 @@
 # PPO fine-tuning of a BC checkpoint (python trainers/ppo_finetune.py init=CKPT run_dir=RUN_DIR train.total_frames=F)
 # Groups follow TorchRL's sota-implementations/ppo: env / collector / loss / optim / logger / checkpoint.
+# Schema (keys, types, meaning): trainers/config/schema.py (PPOConfig); checks: trainers/config/validate.py.
+defaults:
+  - ppo_schema
+  - model: expert
+  - _self_
 
 init: null          # BC (or PPO) checkpoint to start from; null trains from scratch (a baseline)
 run_dir: runs/ppo_finetune
@@ -7,12 +12,8 @@ seed: 0
 resume: true        # continue from RUN_DIR/checkpoints/last.pt when it exists
 num_threads: 1      # torch threads of the trainer process (each collector worker uses 1)
 
-# Model built when training from scratch (ignored with init: the checkpoint's model config wins).
-model:
-  kind: expert
-  d_model: 64
-  top_k: 4
-  num_experts: 8
+# The `model` group (model=expert|dense) is built when training from scratch; with init the
+# checkpoint's model config wins.
 
 env:
   scenarios: [highway]      # one name, or a mixture: worker i drives scenarios[i % len(scenarios)]
@@ -20,11 +21,11 @@ env:
   overrides: {}             # highway-env config overrides applied to every training scenario
 
 collector:
-  num_workers: 1            # env processes (see `async`)
+  num_workers: 1            # env processes (see `asynchronous`)
   envs_per_worker: 4        # envs stepped one after the other in each worker (torchrl SerialEnv): the
                             # worker's policy forward runs once per step on all of them (batch [n])
-  frames_per_batch: 256     # per collected batch (per worker batch with async)
-  async: true               # true: MultiAsyncCollector, workers keep collecting while the trainer updates
+  frames_per_batch: 256     # per collected batch (per worker batch when asynchronous)
+  asynchronous: true        # true: MultiAsyncCollector, workers keep collecting while the trainer updates
                             #       (policy lag of one batch; weights pushed after each update)
                             # false: in-process Collector (1 worker) / MultiSyncCollector (>1), on-policy
   reset_at_each_iter: false # true (with async false): episodes restart at each batch, envs reseeded from
@@ -62,7 +63,7 @@ optim:
   anneal_lr: false          # linear decay of both LRs to 0 over train.total_frames
 
 logger:
-  backend: csv              # torchrl CSVLogger under RUN_DIR/logs; null disables file logging
+  backend: csv              # csv | tensorboard | wandb | none, under RUN_DIR/logs
   exp_name: ppo_finetune
   progress_bar: true
   eval_interval_frames: 8192  # closed-loop evaluation every so many frames (and at the end); 0 disables

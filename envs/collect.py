@@ -25,17 +25,17 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
-from envs.dataset import DatasetError, prepare_out, write_dataset
+from envs.dataset import prepare_out, write_dataset
+from envs.demonstrator_policy import DemonstratorPolicy
+from envs.make import make_env
 from envs.scenarios import SCENARIOS, get_scenario
+from expertad.errors import EXIT_BAD_INPUT, InputError
 
 _ENVS: dict[tuple[str, str], Any] = {}
 
 
 def collect_episode(scenario: str, seed: int, demonstrator: str = "rule") -> TensorDictBase:
     """One demonstrator episode of `scenario` with env seed `seed`, TED layout [T]."""
-    from envs.demonstrator_policy import DemonstratorPolicy
-    from envs.make import make_env
-
     key = (scenario, demonstrator)
     if key not in _ENVS:
         _ENVS[key] = make_env(scenario, seed=seed, expert_labels=True, demonstrator=demonstrator)
@@ -48,7 +48,8 @@ def collect_episode(scenario: str, seed: int, demonstrator: str = "rule") -> Ten
     return td.to_tensordict()
 
 
-def _worker_init() -> None:
+def init_worker() -> None:
+    """Initializer of a collection worker process: one torch thread (the workers are the parallelism)."""
     torch.set_num_threads(1)
 
 
@@ -106,7 +107,7 @@ def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool =
             own = False
         else:
             own = pool is None
-            pool = pool or mp.get_context("spawn").Pool(workers, initializer=_worker_init)
+            pool = pool or mp.get_context("spawn").Pool(workers, initializer=init_worker)
             results = pool.imap_unordered(_job, tasks, chunksize=1)
         try:
             for index, scenario, seed, packed in results:
@@ -135,9 +136,9 @@ def collect(
     for name in scenarios:
         get_scenario(name)
     if episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+        raise InputError(f"--episodes must be >= 1, got {episodes}")
     if workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
+        raise InputError(f"--workers must be >= 1, got {workers}")
     prepare_out(out, force)  # fail before spending minutes collecting
     jobs = [(name, seed + i, demonstrator) for name in scenarios for i in range(episodes)]
     results = run_jobs(jobs, workers, progress=progress)
@@ -168,9 +169,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         m = collect(args.scenario.split(","), args.episodes, args.seed, args.out, workers=args.workers,
                     demonstrator=args.demonstrator, force=args.force)
-    except (DatasetError, ValueError) as e:
+    except InputError as e:
         print(f"expertad-collect: {e}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     s = m["stats"]["overall"]
     print(f"wrote {args.out}: {m['episodes']} episodes, {m['transitions']} transitions, "
           f"collision rate {s['collision_rate']:.1%}, mean return {s['mean_return']:.2f}, mean speed {s['mean_speed']:.1f} m/s")

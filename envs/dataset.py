@@ -26,28 +26,26 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from expertad.contract import key_name
+from expertad.errors import InputError
+
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
 HORIZONS = (1, 2, 3)  # [policy steps] = 1 s, 2 s, 3 s at 1 Hz (docs/CONTRACTS.md)
-NUM_ACTIONS = 5
 
 # Keys every episode must carry (obs keys are whatever the env logged; these are what targets use).
 REQUIRED_KEYS = ("action", "ego_world", "agents_world", "agent_ids", ("next", "ego_world"), ("next", "agents_world"),
                  ("next", "agent_ids"), ("next", "reward"), ("next", "done"), ("next", "terminated"), ("next", "truncated"))
 
 
-class DatasetError(ValueError):
+class DatasetError(InputError):
     """A dataset on disk is missing, incomplete, corrupted or does not match what is expected."""
-
-
-def _key_name(key: Any) -> str:
-    return ".".join(key) if isinstance(key, tuple) else str(key)
 
 
 def _to_ego_frame(points: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
     """World points [..., 2] into the ego frame of `pose` (x, y, heading) broadcast over [...].
 
-    Same frame as the observation (envs.observation.EgoFrame): x forward, y to the ego's left;
+    Same frame as the observation (envs.observation.geometry.EgoFrame): x forward, y to the ego's left;
     highway-env's world y axis is drawn downwards, hence the sign of the second component.
     """
     c, s = torch.cos(pose[..., 2]), torch.sin(pose[..., 2])
@@ -66,7 +64,7 @@ def add_bc_targets(episode: TensorDictBase, episode_id: int) -> TensorDictBase:
     """
     for key in REQUIRED_KEYS:
         if key not in episode.keys(include_nested=True):
-            raise DatasetError(f"episode {episode_id}: missing field {_key_name(key)!r}")
+            raise DatasetError(f"episode {episode_id}: missing field {key_name(key)!r}")
     T = episode.batch_size[0]
     ego = torch.cat([episode["ego_world"], episode["next", "ego_world"][-1:]]).to(torch.float64)  # [T+1, 3]
     agents = torch.cat([episode["agents_world"], episode["next", "agents_world"][-1:]]).to(torch.float64)  # [T+1,K,3]
@@ -161,7 +159,7 @@ def write_dataset(
     keys0 = set(eps[0].keys(True, True))
     for i, ep in enumerate(eps):
         if set(ep.keys(True, True)) != keys0:
-            diff = sorted(map(_key_name, set(ep.keys(True, True)) ^ keys0))
+            diff = sorted(map(key_name, set(ep.keys(True, True)) ^ keys0))
             raise DatasetError(f"episode {i} has different fields from episode 0: {diff}")
     data = torch.cat([ep.to_tensordict() if not isinstance(ep, TensorDict) else ep for ep in eps])
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -178,7 +176,7 @@ def write_dataset(
             "episodes": len(eps),
             "transitions": int(data.batch_size[0]),
             "episode_lengths": [int(ep.batch_size[0]) for ep in eps],
-            "fields": {_key_name(k): {"shape": list(v.shape[1:]), "dtype": str(v.dtype).replace("torch.", "")}
+            "fields": {key_name(k): {"shape": list(v.shape[1:]), "dtype": str(v.dtype).replace("torch.", "")}
                        for k, v in data.items(True, True)},
             "stats": stats,
             "files": _file_table(tmp),
@@ -268,10 +266,10 @@ def load_dataset(
             raise DatasetError(f"field {name!r} has shape {list(data.get(key).shape[1:])}, manifest says {info['shape']}")
     for key, shape in (expected_shapes or {}).items():
         if key not in present:
-            raise DatasetError(f"field {_key_name(key)!r} expected by the model is missing from the dataset")
+            raise DatasetError(f"field {key_name(key)!r} expected by the model is missing from the dataset")
         got = tuple(data.get(key).shape[1:])
         if got != tuple(shape):
-            raise DatasetError(f"field {_key_name(key)!r} has shape {list(got)}, the model expects {list(shape)}")
+            raise DatasetError(f"field {key_name(key)!r} has shape {list(got)}, the model expects {list(shape)}")
     if "episode" not in present:
         raise DatasetError("field 'episode' (episode id per transition) is missing")
     episode = data.get("episode")

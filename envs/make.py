@@ -20,6 +20,7 @@ import math
 from typing import Any
 
 import gymnasium as gym
+import highway_env  # noqa: F401  (registers the highway-env ids; gymnasium 1.4 does not load its plugin entry point)
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -28,14 +29,14 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader
 
+from envs.demonstrator import make_demonstrator
 from envs.events import LeadBrakeEvent
 from envs.observation import (
     ACCEL_CLIP,
     COMMAND_FOLLOW,
     COMMAND_RIGHT,
-    N_COMMANDS,
     LATERAL_OFFSET_CLIP,
-    N_ACTIONS,
+    N_COMMANDS,
     POSITION_CLIP,
     SPEED_CLIP,
     VELOCITY_CLIP,
@@ -45,9 +46,8 @@ from envs.observation import (
 )
 from envs.scenarios import Scenario, get_scenario
 from envs.transforms import make_transforms
-
-ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
-LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = range(N_ACTIONS)
+from expertad.contract import ACTION_NAMES, NUM_ACTIONS, Action
+from expertad.errors import InputError
 
 # highway-env computes this observation in O(1): an empty attribute dict.
 _CHEAP_OBSERVATION = {"type": "AttributesObservation", "attributes": []}
@@ -64,8 +64,6 @@ FACTS_KEY = "expertad"
 # ---------------------------------------------------------------------------------------------- config
 def default_config_keys(env_id: str) -> list[str]:
     """The highway-env config keys of `env_id` (its class's `default_config()`)."""
-    import highway_env  # noqa: F401  (registers the ids)
-
     spec = gym.spec(env_id)
     creator = gym.envs.registration.load_env_creator(spec.entry_point)
     return sorted(creator.default_config())
@@ -82,7 +80,7 @@ def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
 
 
 def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The highway-env config of `scenario` with `overrides` applied; ValueError on unknown keys.
+    """The highway-env config of `scenario` with `overrides` applied; InputError on unknown keys.
 
     Valid keys: the env class's `default_config()` keys, plus the keys the registry itself sets (e.g.
     `duration` for merge-v0 / two-way-v0, whose defaults lack it but whose episodes the wrapper truncates by it).
@@ -91,25 +89,23 @@ def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None)
     valid = sorted(set(default_config_keys(scenario.env_id)) | set(scenario.config))
     unknown = sorted(k for k in overrides if k not in valid)
     if unknown:
-        raise ValueError(
+        raise InputError(
             f"unknown highway-env config key(s) {unknown} for scenario {scenario.name!r} ({scenario.env_id}); "
             f"valid keys: {', '.join(valid)}"
         )
     if "observation" in overrides:
-        raise ValueError("the 'observation' config key cannot be overridden: it is built by envs.observation; "
+        raise InputError("the 'observation' config key cannot be overridden: it is built by envs.observation; "
                          "pass obs_config=ObservationConfig(...) instead")
     config = _merge(scenario.full_config(), overrides)
     action = config.get("action", {})
     if action.get("type") != "DiscreteMetaAction" or not action.get("lateral", True) or not action.get("longitudinal", True):
-        raise ValueError(f"action config must stay a lateral+longitudinal DiscreteMetaAction, got {action!r}")
+        raise InputError(f"action config must stay a lateral+longitudinal DiscreteMetaAction, got {action!r}")
     config["observation"] = dict(_CHEAP_OBSERVATION)
     return config
 
 
 def make_raw_env(name: str, overrides: dict[str, Any] | None = None) -> gym.Env:
     """The bare highway-env env of a scenario (with the cheap observation); the benchmark's baseline."""
-    import highway_env  # noqa: F401  (gymnasium 1.4 does not load its plugin entry point)
-
     scenario = get_scenario(name)
     config = scenario_config(scenario, overrides)
     return gym.make(scenario.env_id, config=config, disable_env_checker=True)
@@ -150,7 +146,7 @@ def facts_spec(config: ObservationConfig, expert_labels: bool) -> Composite:
     """Specs of the non-observation keys the wrapper writes at reset and every step."""
     K = config.agents_count
     spec = Composite(
-        action_mask=Categorical(2, shape=(N_ACTIONS,), dtype=torch.bool),
+        action_mask=Categorical(2, shape=(NUM_ACTIONS,), dtype=torch.bool),
         crashed=Categorical(2, shape=(1,), dtype=torch.bool),
         on_road=Categorical(2, shape=(1,), dtype=torch.bool),
         arrived=Categorical(2, shape=(1,), dtype=torch.bool),
@@ -161,7 +157,7 @@ def facts_spec(config: ObservationConfig, expert_labels: bool) -> Composite:
         agent_ids=Unbounded(shape=(K,), dtype=torch.int64),
     )
     if expert_labels:
-        spec["expert_action"] = Categorical(N_ACTIONS, shape=(), dtype=torch.int64)
+        spec["expert_action"] = Categorical(NUM_ACTIONS, shape=(), dtype=torch.int64)
     return spec
 
 
@@ -185,9 +181,9 @@ class ScenarioWrapper(gym.Wrapper):
         self.event = LeadBrakeEvent() if scenario.lead_brake else None
         self.demonstrator = demonstrator
         self.observation_space = observation_space(self.obs_config)
-        self.action_space = spaces.Discrete(N_ACTIONS)
-        self.action_mask = np.ones(N_ACTIONS, dtype=bool)
-        self.executed_action = IDLE
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self.action_mask = np.ones(NUM_ACTIONS, dtype=bool)
+        self.executed_action = Action.IDLE
         self._route_lengths: np.ndarray = np.zeros(1)
         self._route_index = 0
         self._progress = 0.0
@@ -211,11 +207,11 @@ class ScenarioWrapper(gym.Wrapper):
 
     def step(self, action):
         action = int(action)
-        if not 0 <= action < N_ACTIONS:
-            raise ValueError(f"action must be in 0..{N_ACTIONS - 1} ({', '.join(ACTION_NAMES)}), got {action}")
+        if not 0 <= action < NUM_ACTIONS:
+            raise ValueError(f"action must be in 0..{NUM_ACTIONS - 1} ({', '.join(ACTION_NAMES)}), got {action}")
         env = self.env.unwrapped
         # A masked action is executed as IDLE, never as a different manoeuvre.
-        self.executed_action = action if self.action_mask[action] else IDLE
+        self.executed_action = action if self.action_mask[action] else Action.IDLE
         if self.event is not None:
             self.event.before_step(env)
         _, reward, terminated, truncated, _ = self.env.step(self.executed_action)
@@ -227,11 +223,11 @@ class ScenarioWrapper(gym.Wrapper):
 
     # -------------------------------------------------------------------- helpers
     def available_actions(self, env: Any) -> np.ndarray:
-        mask = np.zeros(N_ACTIONS, dtype=bool)
+        mask = np.zeros(NUM_ACTIONS, dtype=bool)
         mask[list(env.action_type.get_available_actions())] = True
         if not self.scenario.lane_changes:
-            mask[[LANE_LEFT, LANE_RIGHT]] = False
-        mask[IDLE] = True
+            mask[[Action.LANE_LEFT, Action.LANE_RIGHT]] = False
+        mask[Action.IDLE] = True
         return mask
 
     def _finish(self, env: Any, obs: dict[str, Any], truncated: bool):
@@ -373,10 +369,8 @@ class FactsReader(BaseInfoDictReader):
 def _make_demonstrator(name: str, demonstrator: Any, seed: int | None) -> Any:
     if not isinstance(demonstrator, str):
         if not (hasattr(demonstrator, "act") and hasattr(demonstrator, "reset")):
-            raise ValueError(f"demonstrator must be a kind name or an object with reset() and act(env), got {demonstrator!r}")
+            raise InputError(f"demonstrator must be a kind name or an object with reset() and act(env), got {demonstrator!r}")
         return demonstrator
-    from envs.demonstrator import make_demonstrator  # lazy: envs.demonstrator imports this module's package
-
     return make_demonstrator(name, kind=demonstrator, seed=seed)
 
 
@@ -394,7 +388,7 @@ def make_env(
     """Scenario `name` as a TorchRL env (docs/CONTRACTS.md keys).
 
     seed: seeds highway-env (and the scenario's scripted events) through `env.set_seed`.
-    overrides: highway-env config keys on top of the scenario's (ValueError listing the valid keys).
+    overrides: highway-env config keys on top of the scenario's (InputError listing the valid keys).
     collision_penalty: subtracted from the reward on the crash step (reward units).
     expert_labels: write the demonstrator's action `expert_action` (int64 []) at every reset/step.
     demonstrator: the kind passed to `envs.demonstrator.make_demonstrator`, or an object with

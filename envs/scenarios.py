@@ -3,7 +3,7 @@
 A scenario is a highway-env id plus the config that turns it into *our* task: the unified
 5-action DiscreteMetaAction (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER), one decision per
 second (policy_frequency = 1 Hz, so the BC waypoint horizons 1/2/3 s are steps +1/+2/+3), a
-finite duration, and a goal that the metrics (DESIGN.md, "Metrics") can check.
+finite duration, and a goal that the metrics can check (`Scenario.goal_kind`).
 
 Users test generalisation by overriding any highway-env config key:
 `envs.make_env("highway", overrides={"lanes_count": 4})`.
@@ -15,7 +15,12 @@ import copy
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-SKILL_GROUPS = ("merge", "overtake", "emergency_brake", "give_way", "navigation")
+from expertad.contract import SKILL_GROUPS
+from expertad.errors import InputError
+
+__all__ = [
+    "SCENARIOS", "SKILL_GROUPS", "POLICY_FREQUENCY", "GoalKind", "Scenario", "get_scenario", "scenarios_in_group",
+]
 
 GoalKind = Literal["duration", "arrival", "exit", "pass"]
 
@@ -60,120 +65,54 @@ class Scenario:
         return copy.deepcopy(self.config)
 
 
-def _action(target_speeds: list[float] | None = None) -> dict[str, Any]:
+def _config(target_speeds: list[float] | None = None, **keys: Any) -> dict[str, Any]:
+    """The unified 5-action DiscreteMetaAction (with these set speeds [m/s], else highway-env's), one decision
+    per second, then `keys` (highway-env config keys, in this order)."""
     action: dict[str, Any] = {"type": "DiscreteMetaAction", "longitudinal": True, "lateral": True}
     if target_speeds is not None:
         action["target_speeds"] = target_speeds  # [m/s]
-    return action
+    return {"action": action, "policy_frequency": POLICY_FREQUENCY, **keys}
 
 
-SCENARIOS: dict[str, Scenario] = {
-    "highway": Scenario(
-        name="highway",
-        env_id="highway-fast-v0",
-        config={"action": _action(), "policy_frequency": POLICY_FREQUENCY, "duration": 30},
-        skill="overtake",
-        goal="drive 30 s in traffic without crashing, fast and keeping right",
-        goal_kind="duration",
-    ),
-    "highway-dense": Scenario(
-        name="highway-dense",
-        env_id="highway-fast-v0",
-        config={
-            "action": _action(),
-            "policy_frequency": POLICY_FREQUENCY,
-            "duration": 30,
-            "lanes_count": 4,
-            "vehicles_count": 30,
-            "vehicles_density": 1.5,
-        },
-        skill="overtake",
-        goal="drive 30 s in dense 4-lane traffic without crashing",
-        goal_kind="duration",
-    ),
-    "merge": Scenario(
-        name="merge",
-        env_id="merge-v0",
-        config={"action": _action(), "policy_frequency": POLICY_FREQUENCY, "simulation_frequency": 5, "duration": 20},
-        skill="merge",
-        goal="let the merging vehicles in and pass the merge section without crashing",
-        goal_kind="pass",
-        # merge-v0 terminates the episode once the ego is past x = 370 m (the end of the merge section)
-        extra={"goal_x": 370.0},
-    ),
-    "roundabout": Scenario(
-        name="roundabout",
-        env_id="roundabout-v0",
-        config={"action": _action([0, 8, 16]), "policy_frequency": POLICY_FREQUENCY, "duration": 11},
-        skill="give_way",
-        goal="enter the roundabout giving way, and leave it at the assigned exit",
-        goal_kind="arrival",
-    ),
-    "intersection": Scenario(
-        name="intersection",
-        env_id="intersection-v0",
-        config={
-            "action": _action([0, 4.5, 9]),
-            "policy_frequency": POLICY_FREQUENCY,
-            "duration": 13,
-            "destination": "o1",
-        },
-        skill="give_way",
-        goal="cross the unsignalised intersection to the destination, yielding to traffic",
-        goal_kind="arrival",
-        lane_changes=False,
-    ),
-    "exit": Scenario(
-        name="exit",
-        env_id="exit-v0",
-        config={"action": _action([18, 24, 30]), "policy_frequency": POLICY_FREQUENCY, "duration": 18},
-        skill="navigation",
-        goal="reach the exit lane and leave the highway through the exit",
-        goal_kind="exit",
-    ),
-    "two-way": Scenario(
-        name="two-way",
-        env_id="two-way-v0",
-        # Set speeds down to 10 m/s: the other vehicles keep to the lanes' 20 m/s limit (and brake below it in
-        # platoons), so with the default lowest set speed of 20 m/s the ego could never follow and wait for a gap.
-        config={
-            "action": _action([10, 15, 20, 25, 30]),
-            "policy_frequency": POLICY_FREQUENCY,
-            "simulation_frequency": 5,
-            "duration": 20,
-        },
-        skill="overtake",
-        goal="overtake slower traffic using the oncoming lane without a head-on crash",
-        goal_kind="duration",
-    ),
-    "emergency-brake": Scenario(
-        name="emergency-brake",
-        env_id="highway-fast-v0",
-        # Set speeds down to 0 m/s: with highway-env's default 20/25/30 the ego can never slow below 20 m/s, so it
-        # cannot stop behind a lead that brakes to a standstill and crashes whenever the next lane is occupied.
-        config={
-            "action": _action([0, 10, 20, 25, 30]),
-            "policy_frequency": POLICY_FREQUENCY,
-            "duration": 20,
-            "vehicles_count": 15,
-        },
-        skill="emergency_brake",
-        goal="survive a hard brake of the vehicle ahead, at a random moment, without crashing",
-        goal_kind="duration",
-        lead_brake=True,
-    ),
-}
+SCENARIOS: dict[str, Scenario] = {scenario.name: scenario for scenario in (
+    Scenario("highway", "highway-fast-v0", _config(duration=30), skill="overtake", goal_kind="duration",
+             goal="drive 30 s in traffic without crashing, fast and keeping right"),
+    Scenario("highway-dense", "highway-fast-v0",
+             _config(duration=30, lanes_count=4, vehicles_count=30, vehicles_density=1.5),
+             skill="overtake", goal_kind="duration", goal="drive 30 s in dense 4-lane traffic without crashing"),
+    # merge-v0 terminates the episode once the ego is past x = 370 m (the end of the merge section)
+    Scenario("merge", "merge-v0", _config(simulation_frequency=5, duration=20), skill="merge", goal_kind="pass",
+             goal="let the merging vehicles in and pass the merge section without crashing", extra={"goal_x": 370.0}),
+    Scenario("roundabout", "roundabout-v0", _config([0, 8, 16], duration=11), skill="give_way",
+             goal_kind="arrival", goal="enter the roundabout giving way, and leave it at the assigned exit"),
+    Scenario("intersection", "intersection-v0", _config([0, 4.5, 9], duration=13, destination="o1"),
+             skill="give_way", goal_kind="arrival", lane_changes=False,
+             goal="cross the unsignalised intersection to the destination, yielding to traffic"),
+    Scenario("exit", "exit-v0", _config([18, 24, 30], duration=18), skill="navigation", goal_kind="exit",
+             goal="reach the exit lane and leave the highway through the exit"),
+    # Set speeds down to 10 m/s: the other vehicles keep to the lanes' 20 m/s limit (and brake below it in
+    # platoons), so with the default lowest set speed of 20 m/s the ego could never follow and wait for a gap.
+    Scenario("two-way", "two-way-v0", _config([10, 15, 20, 25, 30], simulation_frequency=5, duration=20),
+             skill="overtake", goal_kind="duration",
+             goal="overtake slower traffic using the oncoming lane without a head-on crash"),
+    # Set speeds down to 0 m/s: with highway-env's default 20/25/30 the ego can never slow below 20 m/s, so it
+    # cannot stop behind a lead that brakes to a standstill and crashes whenever the next lane is occupied.
+    Scenario("emergency-brake", "highway-fast-v0", _config([0, 10, 20, 25, 30], duration=20, vehicles_count=15),
+             skill="emergency_brake", goal_kind="duration", lead_brake=True,
+             goal="survive a hard brake of the vehicle ahead, at a random moment, without crashing"),
+)}
 
 
 def get_scenario(name: str) -> Scenario:
-    """The registered scenario `name`, or a ValueError that lists the valid names."""
+    """The registered scenario `name`, or an InputError that lists the valid names."""
     try:
         return SCENARIOS[name]
     except KeyError:
-        raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}") from None
+        raise InputError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}") from None
 
 
 def scenarios_in_group(skill: str) -> list[str]:
+    """The names of the scenarios of skill group `skill` (one of SKILL_GROUPS), in registry order."""
     if skill not in SKILL_GROUPS:
-        raise ValueError(f"unknown skill group {skill!r}; valid groups: {', '.join(SKILL_GROUPS)}")
+        raise InputError(f"unknown skill group {skill!r}; valid groups: {', '.join(SKILL_GROUPS)}")
     return [name for name, sc in SCENARIOS.items() if sc.skill == skill]

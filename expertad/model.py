@@ -14,13 +14,12 @@ import torch
 import torch.nn as nn
 
 from .config import EXPERT_NAMES, ModelConfig
+from .contract import DENSE_OUT_KEYS, OBS_KEYS, ROUTING_KEYS
 from .modules import (BEVEncoder, CrossAttention, HeadPool, MixtureOfSparseExperts, PerceptionAdapter, PlannerHead,
                       ModalityTokenizer, QueryTransformer, ValueHead, modality_token_features, _ffn)
 
 __all__ = ["ExpertADS", "DenseADS", "build_model", "num_params", "OBS_KEYS", "ROUTING_KEYS"]
 
-OBS_KEYS = ("bev", "agents", "map", "ego", ("nav", "command"), ("nav", "ref_points"), "action_mask")
-ROUTING_KEYS = ("router_logits", "router_probs", "expert_mask", "expert_weights", "routing_entropy")
 
 
 class _Base(nn.Module):

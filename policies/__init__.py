@@ -15,18 +15,10 @@ from typing import Any, Mapping
 
 from torch import nn
 
-from policies.actor_critic import (
-    DENSE_OUT_KEYS,
-    EXPERT_OUT_KEYS,
-    OBS_KEYS,
-    ROUTING_KEYS,
-    ModelCore,
-    check_obs_shapes,
-    key_name,
-    make_actor_critic_from_shapes,
-    obs_shapes_from_spec,
-)
-from policies.models import build_model, model_config, model_kind_of, obs_shapes_of_config
+from expertad.contract import DENSE_OUT_KEYS, EXPERT_OUT_KEYS, OBS_KEYS, ROUTING_KEYS, key_name
+from policies.actor_critic import ModelCore, check_obs_shapes, make_actor_critic_from_shapes, obs_shapes_from_spec
+from policies.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from policies.models import build_model, model_config, obs_shapes_of_config
 
 __all__ = [
     "OBS_KEYS",
@@ -44,6 +36,7 @@ __all__ = [
     "model_config",
     "obs_shapes_of_config",
     "obs_shapes_from_spec",
+    "CheckpointError",
 ]
 
 
@@ -93,8 +86,6 @@ def policy_meta(actor, *, kind: str, counters: Mapping[str, Any], config: Mappin
 def save_policy(path: str | os.PathLike, actor, *, kind: str, counters: Mapping[str, Any] | None = None,
                 config: Mapping[str, Any] | None = None, extra_tensors: Mapping[str, Any] | None = None):
     """Checkpoint holding the model weights under tensors["model"] (plus `extra_tensors`)."""
-    from trainers.checkpoint import save_checkpoint
-
     tensors = {"model": model_of(actor).state_dict(), **(extra_tensors or {})}
     return save_checkpoint(path, tensors, policy_meta(actor, kind=kind, counters=counters or {}, config=config or {}))
 
@@ -103,11 +94,9 @@ def load_policy(path: str | os.PathLike, env=None, *, model_kind: str | None = N
     """Rebuild (actor, critic, meta) from a checkpoint.
 
     Validates the model kind (when `model_kind` is given) and, when `env` is given, the checkpoint's
-    observation spec against the env's; raises trainers.checkpoint.CheckpointError naming the file.
+    observation spec against the env's; raises policies.checkpoint.CheckpointError naming the file.
     The actor is returned in eval mode (no router noise).
     """
-    from trainers.checkpoint import CheckpointError, load_checkpoint
-
     tensors, meta = load_checkpoint(path, model_kind=model_kind)
     try:
         config = model_config(meta["model_cfg"])

@@ -28,42 +28,14 @@ from tensordict.nn import InteractionType, TensorDictModule
 from torch import nn
 from torchrl.modules import MaskedCategorical, ProbabilisticActor, ValueOperator
 
+from expertad.contract import DENSE_OUT_KEYS, EXPERT_OUT_KEYS, OBS_KEYS, ROUTING_KEYS, key_name
+
 __all__ = [
-    "OBS_KEYS",
-    "DEFAULT_OBS_SHAPES",
-    "EXPERT_OUT_KEYS",
-    "DENSE_OUT_KEYS",
     "ModelCore",
     "obs_shapes_from_spec",
     "check_obs_shapes",
     "make_actor_critic_from_shapes",
 ]
-
-# Model inputs (docs/CONTRACTS.md, "Observation"), in the order ModelCore receives them.
-OBS_KEYS: tuple = ("bev", "agents", "map", "ego", ("nav", "command"), ("nav", "ref_points"), "action_mask")
-DEFAULT_OBS_SHAPES: dict = {
-    "bev": (4, 4, 32, 32),
-    "agents": (8, 4, 7),
-    "map": (6, 12, 5),
-    "ego": (4, 6),
-    ("nav", "command"): (4,),
-    ("nav", "ref_points"): (5, 3),
-    "action_mask": (5,),
-}
-DENSE_OUT_KEYS = ("logits", "waypoints", "state_value")
-ROUTING_KEYS = ("router_logits", "router_probs", "expert_mask", "expert_weights", "routing_entropy")
-EXPERT_OUT_KEYS = DENSE_OUT_KEYS + ROUTING_KEYS
-
-
-def key_name(key) -> str:
-    """'nav.command' for ('nav', 'command'): the JSON-friendly spelling used in checkpoints."""
-    return ".".join(key) if isinstance(key, tuple) else str(key)
-
-
-def _spec_key(name: str):
-    parts = tuple(name.split("."))
-    return parts if len(parts) > 1 else parts[0]
-
 
 def obs_shapes_from_spec(observation_spec) -> dict:
     """Per-sample shape of every model input in an env's observation_spec (batch dims stripped)."""

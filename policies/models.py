@@ -10,30 +10,24 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
+from omegaconf import DictConfig, OmegaConf
 from torch import nn
 
-from policies.actor_critic import DEFAULT_OBS_SHAPES, key_name
+from expertad.config import ModelConfig
+from expertad.model import DenseADS, ExpertADS
+from expertad.contract import DEFAULT_OBS_SHAPES, key_name
 
-__all__ = ["model_config", "build_model", "model_kind_of", "obs_shapes_of_config", "config_obs_fields"]
+__all__ = ["model_config", "build_model", "obs_shapes_of_config", "config_obs_fields"]
 
 
 def _plain(cfg: Mapping[str, Any] | None) -> dict[str, Any]:
     if cfg is None:
         return {}
-    try:  # omegaconf DictConfig -> plain dict (interpolations resolved)
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            return dict(OmegaConf.to_container(cfg, resolve=True))
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(cfg, DictConfig):  # omegaconf DictConfig -> plain dict (interpolations resolved)
+        return dict(OmegaConf.to_container(cfg, resolve=True))
     if hasattr(cfg, "to_dict"):
         return dict(cfg.to_dict())
     return dict(cfg)
-
-
-def model_kind_of(cfg: Mapping[str, Any] | None) -> str:
-    return _plain(cfg).get("kind", "expert")
 
 
 def config_obs_fields(obs_shapes: Mapping) -> dict[str, int]:
@@ -69,8 +63,6 @@ def obs_shapes_of_config(cfg) -> dict:
 
 def model_config(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | None = None):
     """A validated expertad.ModelConfig (ValueError naming the field on bad values)."""
-    from expertad.config import ModelConfig
-
     values = _plain(cfg)
     values.setdefault("kind", "expert")
     if obs_shapes is not None:
@@ -80,8 +72,6 @@ def model_config(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | Non
 
 def build_model(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | None = None) -> nn.Module:
     """ExpertADS or DenseADS from a config (None -> default Expert-ADS) and observation shapes."""
-    from expertad.model import DenseADS, ExpertADS
-
     config = model_config(cfg, obs_shapes)
     cls = ExpertADS if config.kind == "expert" else DenseADS
     return cls(config)

@@ -9,25 +9,27 @@ from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 import trainers.bc as bc
 from envs.dataset import DatasetError
 from policies import load_policy
-from trainers.bc_utils import bc_view, epoch_batches, returns_to_go
-from trainers.checkpoint import CheckpointError, load_checkpoint
-from trainers.open_loop import OpenLoopMetrics, planned_collisions
+from trainers.common.cli import compose_config
+from trainers.imitation.dagger import load_part
+from trainers.imitation.data import epoch_batches
+from trainers.imitation.validation import validate_open_loop
+from trainers.objectives.bc import bc_view, returns_to_go
+from policies.checkpoint import CheckpointError, load_checkpoint
+from trainers.evaluation.open_loop import OpenLoopMetrics, planned_collisions
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["model.d_model=16", "model.heads=2", "model.tau=8", "model.planner_hidden=32", "model.bev_hidden=4",
-        "train.progress=false", "logger.backend=csv", "train.num_threads=1"]
+        "logger.progress_bar=false", "logger.backend=csv", "num_threads=1"]
 TINY_DENSE = ["model.d_model=16", "model.heads=2", "model.tau=8", "model.planner_hidden=32", "model.bev_hidden=4",
-              "train.progress=false", "train.num_threads=1"]
+              "logger.progress_bar=false", "num_threads=1"]
 
 
 def make_cfg(*overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base=None):
-        return compose("bc", overrides=list(overrides))
+    return compose_config("bc", overrides)
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +75,7 @@ def test_open_loop_metrics():
 
 def test_overfits_a_tiny_dataset(tiny_data, tmp_path):
     cfg = make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "train.epochs=120", "train.batch_size=64",
-                   "data.val_fraction=0.5", "optim.lr=5e-3", "loss.waypoint=0.01", *TINY)
+                   "data.val_fraction=0.5", "optim.lr=5e-3", "loss.waypoint_coeff=0.01", *TINY)
     res = bc.train(cfg)
     assert res["interrupted"] is False
     actor, _, meta = load_policy(tmp_path / "checkpoints" / "last.pt", model_kind="expert")
@@ -81,7 +83,7 @@ def test_overfits_a_tiny_dataset(tiny_data, tmp_path):
 
     loaded = load_dataset(tiny_data, val_fraction=0.5, seed=0)
     train_view = bc_view(loaded.train, 0.99)
-    metrics = bc.evaluate(actor, train_view, 256, {"action": 1.0, "waypoint": 0.1, "switch": 0.0, "value": 0.0})
+    metrics = validate_open_loop(actor, train_view, 256, {"action": 1.0, "waypoint": 0.1, "switch": 0.0, "value": 0.0})
     assert metrics["action_accuracy"] >= 0.95, metrics
     assert meta["counters"]["epoch"] == 120
     assert (tmp_path / "checkpoints" / "best.pt").is_file()
@@ -114,7 +116,7 @@ def test_resume_equals_uninterrupted(tiny_data, tmp_path, monkeypatch):
     common = [f"data.path={tiny_data}", "train.batch_size=32", *TINY]
     bc.train(make_cfg(*common, f"run_dir={tmp_path / 'full'}", "train.epochs=2"))
     bc.train(make_cfg(*common, f"run_dir={tmp_path / 'split'}", "train.epochs=1"))
-    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'split'}", "train.epochs=2", "train.resume=true"))
+    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'split'}", "train.epochs=2", "resume=true"))
     full = _weights(tmp_path / "full" / "checkpoints" / "last.pt")
     _assert_same_state(full, _weights(tmp_path / "split" / "checkpoints" / "last.pt"))
 
@@ -124,7 +126,7 @@ def test_resume_equals_uninterrupted(tiny_data, tmp_path, monkeypatch):
 
     def interrupting_loss(*args, **kwargs):
         calls["n"] += 1
-        if calls["n"] == 3:
+        if calls["n"] == 4:  # the second training step of epoch 2 (2 steps an epoch; validation not counted)
             raise KeyboardInterrupt
         return real_loss(*args, **kwargs)
 
@@ -132,20 +134,20 @@ def test_resume_equals_uninterrupted(tiny_data, tmp_path, monkeypatch):
     res = bc.train(make_cfg(*common, f"run_dir={tmp_path / 'ctrlc'}", "train.epochs=2"))
     assert res["interrupted"] is True
     meta = load_checkpoint(tmp_path / "ctrlc" / "checkpoints" / "last.pt")[1]
-    assert meta["counters"]["interrupted"] and meta["counters"]["step_in_epoch"] == 2
+    assert meta["counters"]["interrupted"] and (meta["counters"]["epoch"], meta["counters"]["step_in_epoch"]) == (1, 1)
     monkeypatch.setattr(bc, "bc_loss", real_loss)
-    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'ctrlc'}", "train.epochs=2", "train.resume=true"))
+    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'ctrlc'}", "train.epochs=2", "resume=true"))
     _assert_same_state(full, _weights(tmp_path / "ctrlc" / "checkpoints" / "last.pt"))
 
 
 def test_resume_with_wrong_model_kind_is_rejected(tiny_data, tmp_path):
     bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "train.epochs=0", *TINY))
-    cfg = make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "model=dense", "train.resume=true",
+    cfg = make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "model=dense", "resume=true",
                    *TINY_DENSE)
     with pytest.raises(CheckpointError, match=r"last.pt: checkpoint holds model_kind='expert', expected 'dense'"):
         bc.train(cfg)
     with pytest.raises(CheckpointError, match="checkpoint file not found"):
-        bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path / 'none'}", "train.resume=true", *TINY))
+        bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path / 'none'}", "resume=true", *TINY))
 
 
 def test_missing_dataset_and_mismatched_shapes(tiny_data, tmp_path):
@@ -156,12 +158,12 @@ def test_missing_dataset_and_mismatched_shapes(tiny_data, tmp_path):
 
 
 @pytest.mark.parametrize("override, message", [
-    ("optim.lr=0", r"optim.lr=0, expected a number > 0"),
-    ("optim.lr=-1e-3", r"optim.lr=-0.001, expected a number > 0"),
-    ("train.batch_size=0", r"train.batch_size=0, expected an integer >= 1"),
-    ("train.epochs=-1", r"train.epochs=-1, expected an integer >= 0"),
-    ("loss.gamma=1.5", r"loss.gamma=1.5, expected a discount in \[0, 1\]"),
-    ("data.val_fraction=0", r"data.val_fraction=0, expected a share in \(0, 1\)"),
+    ("optim.lr=0", r"optim.lr=0: expected a number > 0"),
+    ("optim.lr=-1e-3", r"optim.lr=-0.001: expected a number > 0"),
+    ("train.batch_size=0", r"train.batch_size=0: expected an integer >= 1"),
+    ("train.epochs=-1", r"train.epochs=-1: expected an integer >= 0"),
+    ("loss.gamma=1.5", r"loss.gamma=1.5: expected a discount in \[0, 1\]"),
+    ("data.val_fraction=0", r"data.val_fraction=0: expected a share in \(0, 1\)"),
     ("model.top_k=9", r"ModelConfig.top_k=9: expected <= num_experts=8"),
 ])
 def test_invalid_config_values_fail_early(override, message, tmp_path):
@@ -177,7 +179,7 @@ def test_default_dataset_and_dagger(tmp_path):
                    "dagger.rounds=1", "dagger.episodes=1", "dagger.epochs=1", "dagger.max_steps=4", *TINY)
     bc.train(cfg)
     assert (tmp_path / "demo" / "manifest.json").is_file()
-    part = torch.load(tmp_path / "run" / "dagger" / "round_0.pt", weights_only=False)
+    part = load_part(tmp_path / "run" / "dagger" / "round_0.pt")
     assert 1 <= part.batch_size[0] <= 4
     assert part["action"].dtype == torch.int64
     meta = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")[1]
@@ -197,4 +199,18 @@ def test_cli_multirun_gives_each_job_its_own_run_dir(tiny_data, tmp_path):
     bad = subprocess.run([sys.executable, str(ROOT / "trainers" / "bc.py"), f"data.path={tiny_data}",
                           f"run_dir={tmp_path / 'bad'}", "optim.lr=0"], cwd=ROOT, capture_output=True, text=True,
                          env=env, timeout=300)
-    assert bad.returncode == 2 and "optim.lr=0, expected a number > 0" in bad.stderr
+    assert bad.returncode == 2 and "optim.lr=0: expected a number > 0" in bad.stderr
+
+
+def test_dagger_parts_round_trip_through_the_safe_loader(tmp_path):
+    from tensordict import TensorDict
+
+    from trainers.imitation.dagger import save_part
+
+    part = TensorDict({"action": torch.arange(3), "nav": TensorDict({"command": torch.eye(3)}, [3])}, [3])
+    save_part(part, tmp_path / "round_0.pt")
+    back = load_part(tmp_path / "round_0.pt")
+    assert back.batch_size == part.batch_size and (back == part).all()
+    torch.save(part, tmp_path / "pickled.pt")  # the old format: a pickled TensorDict object
+    with pytest.raises(CheckpointError, match="pickled.pt: not loadable with weights_only=True"):
+        load_part(tmp_path / "pickled.pt")

@@ -2,13 +2,18 @@
 
 import json
 import shutil
+import subprocess
+import sys
 import warnings
 
+import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 
-from envs.collect import collect, main as collect_main
+from envs.collect import _job, collect, collect_episode, dispatch_order, main as collect_main, unpack_episode
 from envs.dataset import DatasetError, _to_ego_frame, load_dataset, write_dataset
+from expertad.errors import InputError
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
@@ -33,7 +38,6 @@ def test_round_trip_and_counts(dataset):
     assert data.batch_size[0] == manifest["transitions"] == sum(manifest["episode_lengths"])
     assert len(ds.train_episodes) == len(ds.val_episodes) == 1
     assert set(ds.train["episode"].tolist()).isdisjoint(ds.val["episode"].tolist())
-    from tensordict import TensorDict
     raw = TensorDict.load_memmap(str(out / "data"))
     order = torch.argsort(torch.cat([ds.train["episode"], ds.val["episode"]]), stable=True)
     assert (data[order] == raw).all()
@@ -78,7 +82,6 @@ def test_waypoints_equal_logged_future(dataset):
 
 
 def test_agent_targets_synthetic(tmp_path):
-    from tensordict import TensorDict
     T, K = 4, 2
     ego = torch.tensor([[float(t), 0.0, 0.0] for t in range(T)])
     agents = torch.tensor([[[10.0 + t, 1.0, 0.0], [0.0, 0.0, 0.0]] for t in range(T)])
@@ -109,6 +112,14 @@ def test_refuses_overwrite_and_no_partial(dataset, tmp_path):
     with pytest.raises(DatasetError, match="not empty"):
         collect(["intersection"], 1, 0, str(out))
     assert not list(out.parent.glob(".*partial*"))
+
+
+def test_user_errors_are_input_errors_and_exit_2(tmp_path, capsys):
+    assert issubclass(DatasetError, InputError)
+    assert collect_main(["--scenario", "autobahn", "--episodes", "1", "--out", str(tmp_path / "a")]) == 2
+    assert collect_main(["--scenario", "merge", "--episodes", "0", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and "unknown scenario 'autobahn'" in err[0] and "--episodes must be >= 1" in err[1]
 
 
 def test_missing_folder(tmp_path):
@@ -188,10 +199,6 @@ def _leaves(obj):
 
 def test_worker_results_are_plain_numpy():
     """What a worker sends back must not be a torch tensor (shared through one file descriptor each)."""
-    import numpy as np
-
-    from envs.collect import _job, collect_episode, unpack_episode
-
     index, scenario, seed, packed = _job((7, "two-way", 3, "rule"))
     assert (index, scenario, seed) == (7, "two-way", 3)
     leaves = list(_leaves(packed))
@@ -204,8 +211,6 @@ def test_worker_results_are_plain_numpy():
 
 
 def test_dispatch_interleaves_scenarios():
-    from envs.collect import dispatch_order
-
     jobs = [("a", 0, "rule"), ("a", 1, "rule"), ("a", 2, "rule"), ("b", 0, "rule"), ("b", 1, "rule")]
     assert dispatch_order(jobs) == [0, 3, 1, 4, 2]
 
@@ -226,8 +231,5 @@ def test_two_workers_many_episodes_under_a_low_open_file_limit():
     """Episodes through 2 workers with only 128 open files allowed (tensors sent back through the pool
     keep one descriptor each in the parent: ~50 fields x 10 episodes would exceed it); results come
     back in (scenario, seed) order."""
-    import subprocess
-    import sys
-
     r = subprocess.run([sys.executable, "-c", _FD_SCRIPT], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and "OK" in r.stdout, r.stderr[-2000:]

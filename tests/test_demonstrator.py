@@ -5,14 +5,21 @@ import warnings
 import numpy as np
 import pytest
 import torch
+from highway_env.vehicle.behavior import IDMVehicle
 from tensordict import TensorDict
 
+from envs import make_env
 from envs.demonstrator import make_demonstrator
-from envs.demonstrator_eval import make_raw_env
 from envs.demonstrator_policy import DemonstratorPolicy
+from envs.make import make_raw_env
 from envs.scenarios import SCENARIOS
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
+
+# highway-env's intersection-v0 sets these IDMVehicle class attributes for the whole process when it makes its
+# vehicles (test_intersection_never_changes_lane does): the emergency-brake check restores highway-env's own values
+# (read here, at collection, before any env runs) so that its outcome does not depend on the test order.
+_IDM_DEFAULTS = {k: getattr(IDMVehicle, k) for k in ("DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN")}
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -84,13 +91,17 @@ def test_policy_copies_expert_action():
 
 
 @pytest.mark.parametrize("seed", [22, 23])
-def test_emergency_brake_stops_behind_a_lead_that_stops(seed):
-    """Tuning seeds where the lead brakes to a standstill while the next lane is occupied: the ego has to be
-    able to brake (set speeds down to 0 m/s) instead of running into it at its 20 m/s floor."""
-    from envs.demonstrator_eval import run_episode
-
-    env = make_raw_env("emergency-brake")
-    assert min(env.unwrapped.config["action"]["target_speeds"]) == 0
-    res = run_episode(env, make_demonstrator("emergency-brake", seed=0), seed, lead_brake=True)
-    env.close()
-    assert res["crashed"] == 0.0, f"crashed on seed {seed}"
+def test_emergency_brake_survives_a_lead_that_stops(seed, monkeypatch):
+    """Tuning seeds where the lead brakes to a standstill (the scenario's event, applied by make_env): set
+    speeds reach down to 0 m/s, so the ego is not stuck at a 20 m/s floor, and the demonstrator does not crash."""
+    for name, value in _IDM_DEFAULTS.items():
+        monkeypatch.setattr(IDMVehicle, name, value)
+    env = make_env("emergency-brake", seed=seed, expert_labels=True)
+    wrapper = env.base_env._env
+    assert min(wrapper.env.unwrapped.config["action"]["target_speeds"]) == 0
+    scenario = SCENARIOS["emergency-brake"]
+    steps = int(scenario.config["duration"] * scenario.config["policy_frequency"]) + 1
+    with torch.no_grad():
+        rollout = env.rollout(steps, DemonstratorPolicy(), break_when_any_done=True)
+    assert wrapper.event.fired and wrapper.event.braking_vehicle.speed == 0.0
+    assert not rollout["next", "crashed"].any(), f"crashed on seed {seed}"

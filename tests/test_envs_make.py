@@ -7,16 +7,21 @@ import random
 import numpy as np
 import pytest
 import torch
+from highway_env.vehicle.kinematics import Vehicle
 from torchrl.envs.utils import check_env_specs
 
 from envs import SCENARIOS, make_env
-from envs.make import FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER, ScenarioWrapper
-from envs.observation import ObservationConfig
+from envs.demonstrator_policy import DemonstratorPolicy
+from envs.make import EXIT_COMMAND_DISTANCE, ScenarioWrapper
+from envs.observation import COMMAND_FOLLOW, COMMAND_RIGHT, ObservationConfig
+from expertad import contract
+from expertad.contract import Action
+from expertad.errors import InputError
 
 ALL = list(SCENARIOS)
-OBS_KEYS = ["bev", "agents", "map", "ego", ("nav", "command"), ("nav", "ref_points")]
+OBS_KEYS = [key for key in contract.OBS_KEYS if key != "action_mask"]  # the float observation fields
 FACT_KEYS = ["crashed", "speed", "on_road", "arrived", "route_progress", "ego_world", "agents_world", "agent_ids"]
-ACTIONS = [FASTER, IDLE, LANE_LEFT, SLOWER, LANE_RIGHT, IDLE, FASTER]
+ACTIONS = [Action.FASTER, Action.IDLE, Action.LANE_LEFT, Action.SLOWER, Action.LANE_RIGHT, Action.IDLE, Action.FASTER]
 
 
 def wrapper_of(env) -> ScenarioWrapper:
@@ -39,6 +44,11 @@ def run_actions(env, actions, td=None):
             break
         td = env.step_mdp(td)
     return torch.stack(out)
+
+
+def test_contract_keys_and_default_shapes_are_the_observation_config_defaults():
+    shapes = {**ObservationConfig().shapes, "action_mask": (contract.NUM_ACTIONS,)}
+    assert shapes == contract.DEFAULT_OBS_SHAPES and set(shapes) == set(contract.OBS_KEYS)
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -87,7 +97,7 @@ def test_seeded_rollouts_are_deterministic(name):
 def test_observations_finite_and_in_documented_ranges(name):
     env = make_env(name, seed=1)
     spec = env.observation_spec
-    rollout = run_actions(env, [FASTER, LANE_LEFT, IDLE, LANE_RIGHT, SLOWER, IDLE])
+    rollout = run_actions(env, [Action.FASTER, Action.LANE_LEFT, Action.IDLE, Action.LANE_RIGHT, Action.SLOWER, Action.IDLE])
     for td in (rollout, rollout["next"]):
         for key in OBS_KEYS:
             value = td[key]
@@ -116,26 +126,26 @@ def test_action_mask_matches_the_road(name):
     env = make_env(name, seed=2)
     road = road_env(env)
     td = env.reset()
-    for a in [LANE_LEFT, LANE_LEFT, FASTER, LANE_RIGHT, LANE_RIGHT, LANE_RIGHT, SLOWER]:
+    for a in [Action.LANE_LEFT, Action.LANE_LEFT, Action.FASTER, Action.LANE_RIGHT, Action.LANE_RIGHT, Action.LANE_RIGHT, Action.SLOWER]:
         mask = td["action_mask"]
         ego = road.vehicle
-        assert mask[IDLE]
+        assert mask[Action.IDLE]
         lane_id = ego.lane_index[2]
         n_lanes = len(road.road.network.graph[ego.lane_index[0]][ego.lane_index[1]])
         if lane_id == 0:
-            assert not mask[LANE_LEFT]
+            assert not mask[Action.LANE_LEFT]
         if lane_id == n_lanes - 1:
-            assert not mask[LANE_RIGHT]
+            assert not mask[Action.LANE_RIGHT]
         if not SCENARIOS[name].lane_changes:
-            assert not mask[LANE_LEFT] and not mask[LANE_RIGHT]
-        assert bool(mask[FASTER]) == (ego.speed_index < len(ego.target_speeds) - 1)
-        assert bool(mask[SLOWER]) == (ego.speed_index > 0)
+            assert not mask[Action.LANE_LEFT] and not mask[Action.LANE_RIGHT]
+        assert bool(mask[Action.FASTER]) == (ego.speed_index < len(ego.target_speeds) - 1)
+        assert bool(mask[Action.SLOWER]) == (ego.speed_index > 0)
         # a masked action runs as IDLE: same target lane and target speed as IDLE would keep
         before = (tuple(ego.target_lane_index), ego.speed_index)
         td["action"] = torch.tensor(a)
         td = env.step(td)
         if not mask[a]:
-            assert wrapper_of(env).executed_action == IDLE
+            assert wrapper_of(env).executed_action == Action.IDLE
             assert ego.speed_index == before[1]
             assert tuple(ego.target_lane_index)[2] == before[0][2]
         if td["next", "done"].item():
@@ -146,14 +156,12 @@ def test_action_mask_matches_the_road(name):
 def test_intersection_never_offers_lane_changes():
     assert not SCENARIOS["intersection"].lane_changes
     rollout = make_env("intersection", seed=3).rollout(8)
-    assert not rollout["action_mask"][:, [LANE_LEFT, LANE_RIGHT]].any()
-    assert not rollout["next", "action_mask"][:, [LANE_LEFT, LANE_RIGHT]].any()
+    assert not rollout["action_mask"][:, [Action.LANE_LEFT, Action.LANE_RIGHT]].any()
+    assert not rollout["next", "action_mask"][:, [Action.LANE_LEFT, Action.LANE_RIGHT]].any()
 
 
 def _block_the_road(env, ahead: float = 12.0):
     """Put a stopped car `ahead` m in front of the ego, in its lane."""
-    from highway_env.vehicle.kinematics import Vehicle
-
     road = road_env(env)
     ego = road.vehicle
     s = ego.lane.local_coordinates(ego.position)[0] + ahead
@@ -168,7 +176,7 @@ def test_collision_penalty_exactly_on_the_crash_step(name):
     env = make_env(name, seed=4, collision_penalty=coef)
     td = env.reset()
     _block_the_road(env)
-    rollout = run_actions(env, [FASTER] * 6, td)
+    rollout = run_actions(env, [Action.FASTER] * 6, td)
     nxt = rollout["next"]
     crashed = nxt["crashed"].squeeze(-1)
     assert crashed.any(), "the blocker must be hit"
@@ -184,27 +192,27 @@ def test_collision_penalty_exactly_on_the_crash_step(name):
 
 def test_no_penalty_without_crash_and_zero_coefficient():
     env = make_env("highway", seed=5)
-    rollout = run_actions(env, [SLOWER, IDLE, IDLE])
+    rollout = run_actions(env, [Action.SLOWER, Action.IDLE, Action.IDLE])
     if not rollout["next", "crashed"].any():
         assert (rollout["next", "collision_penalty"] == 0).all()
         torch.testing.assert_close(rollout["next", "reward"], rollout["next", "env_reward"])
     env = make_env("highway", seed=4, collision_penalty=0.0)
     td = env.reset()
     _block_the_road(env)
-    rollout = run_actions(env, [FASTER] * 6, td)
+    rollout = run_actions(env, [Action.FASTER] * 6, td)
     assert rollout["next", "crashed"].any()
     assert (rollout["next", "collision_penalty"] == 0).all()
 
 
 def test_unknown_scenario_lists_valid_names():
-    with pytest.raises(ValueError) as err:
+    with pytest.raises(InputError) as err:
         make_env("autobahn")
     for name in SCENARIOS:
         assert name in str(err.value)
 
 
 def test_unknown_override_key_lists_valid_keys():
-    with pytest.raises(ValueError) as err:
+    with pytest.raises(InputError) as err:
         make_env("highway", overrides={"lane_count": 4})
     assert "lane_count" in str(err.value) and "lanes_count" in str(err.value) and "vehicles_density" in str(err.value)
 
@@ -235,7 +243,7 @@ class FixedDemonstrator:
         self.resets += 1
 
     def act(self, env_unwrapped) -> int:
-        return SLOWER if SLOWER in env_unwrapped.action_type.get_available_actions() else IDLE
+        return Action.SLOWER if Action.SLOWER in env_unwrapped.action_type.get_available_actions() else Action.IDLE
 
 
 def test_expert_labels_from_an_injected_demonstrator():
@@ -246,7 +254,7 @@ def test_expert_labels_from_an_injected_demonstrator():
     assert env.reset()["expert_action"].shape == ()
     rollout = env.rollout(4)
     assert rollout["expert_action"].dtype == torch.int64 and rollout["expert_action"].shape == (4,)
-    assert set(rollout["expert_action"].tolist()) <= {SLOWER, IDLE}
+    assert set(rollout["expert_action"].tolist()) <= {Action.SLOWER, Action.IDLE}
     assert demo.resets >= 1
     assert "expert_action" not in make_env("merge", seed=0).reset().keys()
 
@@ -286,8 +294,6 @@ def test_truncates_exactly_at_the_duration(name):
 
 
 def test_merge_passing_the_merge_section_is_arrival():
-    from envs.demonstrator_policy import DemonstratorPolicy
-
     assert SCENARIOS["merge"].goal_kind == "pass"
     env = make_env("merge", seed=0, expert_labels=True)
     rollout = env.rollout(30, policy=DemonstratorPolicy(), break_when_any_done=True)
@@ -311,9 +317,9 @@ def test_merge_short_episode_is_not_arrival():
 def _exit_policy(take_exit: bool):
     def policy(td):
         mask = td["action_mask"]
-        if take_exit and mask[LANE_RIGHT]:
-            return LANE_RIGHT
-        return FASTER if mask[FASTER] else IDLE
+        if take_exit and mask[Action.LANE_RIGHT]:
+            return Action.LANE_RIGHT
+        return Action.FASTER if mask[Action.FASTER] else Action.IDLE
 
     return policy
 
@@ -328,9 +334,6 @@ def test_exit_progress_stays_below_one_without_taking_the_exit():
 
 
 def test_exit_command_turns_right_near_the_exit_and_arrival_completes():
-    from envs.make import EXIT_COMMAND_DISTANCE
-    from envs.observation import COMMAND_FOLLOW, COMMAND_RIGHT
-
     env = make_env("exit", seed=0, overrides={"duration": 30, "vehicles_count": 1})  # nothing to crash into
     td = env.reset()
     road = road_env(env)
@@ -348,8 +351,8 @@ def test_exit_command_turns_right_near_the_exit_and_arrival_completes():
         if td["arrived"].item():
             assert commands[-1] == COMMAND_FOLLOW
         # drive right only once told to
-        action = LANE_RIGHT if commands[-1] == COMMAND_RIGHT and td["action_mask"][LANE_RIGHT] else (
-            FASTER if td["action_mask"][FASTER] else IDLE)
+        action = Action.LANE_RIGHT if commands[-1] == COMMAND_RIGHT and td["action_mask"][Action.LANE_RIGHT] else (
+            Action.FASTER if td["action_mask"][Action.FASTER] else Action.IDLE)
         td["action"] = torch.tensor(action)
         td = env.step(td)
         nxt = td["next"]

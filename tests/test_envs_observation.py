@@ -7,10 +7,13 @@ import functools
 import numpy as np
 import pytest
 import torch
+from highway_env.vehicle.kinematics import Vehicle
+from torchrl.collectors import MultiSyncCollector
 
 from envs import make_env
-from envs.make import IDLE, SLOWER, env_factory
+from envs.make import env_factory
 from envs.observation import COMMAND_FOLLOW
+from expertad.contract import Action
 
 
 def unwrapped(env):
@@ -19,8 +22,6 @@ def unwrapped(env):
 
 
 def _place(road_env, lane_index, ahead):
-    from highway_env.vehicle.kinematics import Vehicle
-
     ego = road_env.vehicle
     lane = road_env.road.network.get_lane(lane_index)
     s = lane.local_coordinates(ego.position)[0] + ahead
@@ -73,7 +74,7 @@ def test_ego_frame_conventions_on_a_straight_road():
 @pytest.mark.parametrize("name", ["roundabout", "intersection"])
 def test_curved_lanes_and_routes(name):
     env = make_env(name, seed=0)
-    rollout = env.rollout(4, policy=lambda td: td.set("action", torch.tensor(IDLE)))
+    rollout = env.rollout(4, policy=lambda td: td.set("action", torch.tensor(Action.IDLE)))
     lane_points = rollout["next", "map"]  # [n, M, P, 5]
     valid = lane_points[..., 0] > 0
     # consecutive valid points are 5 m apart in highway-env's lane coordinate: chords of ~5 m on straight and
@@ -107,7 +108,7 @@ def test_emergency_brake_fires_at_a_seeded_time_and_stops_the_lead():
     td = env.reset()
     speeds = []
     for _ in range(int(duration)):
-        td["action"] = torch.tensor(SLOWER)
+        td["action"] = torch.tensor(Action.SLOWER)
         td = env.step(td)
         if wrapper.event.fired:
             speeds.append(wrapper.event.braking_vehicle.speed)
@@ -120,8 +121,6 @@ def test_emergency_brake_fires_at_a_seeded_time_and_stops_the_lead():
 
 
 def test_multisync_collector_with_two_workers():
-    from torchrl.collectors import MultiSyncCollector
-
     factories = [functools.partial(env_factory, "merge", seed=s) for s in (0, 1)]
     collector = MultiSyncCollector(factories, policy=None, frames_per_batch=8, total_frames=16)
     try:
@@ -135,7 +134,7 @@ def test_multisync_collector_with_two_workers():
     assert torch.isfinite(batch["bev"]).all()
 
 
-@pytest.mark.parametrize("name,action", [("roundabout", 3), ("intersection", IDLE)])
+@pytest.mark.parametrize("name,action", [("roundabout", 3), ("intersection", Action.IDLE)])
 def test_arrival_is_reached_and_sticky(name, action):
     env = make_env(name, seed=0)
     rollout = env.rollout(12, policy=lambda td: td.set("action", torch.tensor(action)), break_when_any_done=True)

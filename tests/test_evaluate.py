@@ -4,12 +4,26 @@ inputs (exit code + one-line message, no traceback), GIF and PNG output, open-lo
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
+from types import SimpleNamespace
 
+import imageio.v3 as iio
 import pytest
 import torch
+from PIL import Image
 
-from trainers.evaluate import main
+from envs import make_env
+from envs.dataset import write_dataset
+from envs.demonstrator_policy import DemonstratorPolicy
+from expertad.contract import DEFAULT_OBS_SHAPES
+from expertad.errors import InputError
+from policies import make_actor_critic_from_config, save_policy
+from policies.checkpoint import load_checkpoint, save_checkpoint
+from trainers import evaluate
+from trainers.evaluate import _policies_from_args, _unique_labels, main
+from trainers.evaluation.rollout import EpisodeTask, PolicySpec, load_checkpoint_policy, run_episode
+from trainers.evaluation.runner import EvalInputError
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
 
@@ -24,9 +38,6 @@ SUMMARY_KEYS = {
 
 
 def _save_small_policy(path: Path, obs_shapes: dict | None = None, **cfg) -> Path:
-    from policies import make_actor_critic_from_config, save_policy
-    from policies.actor_critic import DEFAULT_OBS_SHAPES
-
     torch.manual_seed(0)
     actor, _ = make_actor_critic_from_config({**SMALL_MODEL, **cfg}, {**DEFAULT_OBS_SHAPES, **(obs_shapes or {})})
     save_policy(path, actor, kind="bc", counters={"epoch": 1}, config={"test": True})
@@ -91,8 +102,6 @@ def test_policies_share_seeds_and_episodes_are_reproducible(compared, checkpoint
     usage = ckpt["overall"]["expert_usage"]
     assert len(usage) == 8 and sum(usage.values()) == pytest.approx(4.0)  # top-4 of 8 experts
     # Same seed, same deterministic policy -> the very same episode again.
-    from trainers.evaluate import EpisodeTask, PolicySpec, run_episode
-
     again = run_episode(EpisodeTask(PolicySpec("best.pt", "checkpoint", str(checkpoint)), "roundabout", 8,
                                     (("duration", 3),))).to_dict()
     first = next(r for r in ckpt["episode_records"] if r["scenario"] == "roundabout" and r["seed"] == 8)
@@ -110,9 +119,6 @@ def test_markdown_table_shape(compared):
 
 
 def test_gif_and_pngs_are_written_and_readable(compared):
-    import imageio.v3 as iio
-    from PIL import Image
-
     out, _ = compared
     frames = iio.imread(out / "ep.gif", index=None)
     assert frames.ndim == 4 and frames.shape[0] == 4  # 3 decisions + the final state
@@ -129,8 +135,6 @@ def test_gif_and_pngs_are_written_and_readable(compared):
 def test_worker_processes_give_the_same_episode(tmp_path):
     """--workers runs episodes in spawned processes (picklable tasks); same seed, same episode.
     One episode, so the pool spawns a single process (keeps the test cheap)."""
-    from trainers.evaluate import EpisodeTask, PolicySpec, run_episode
-
     out = tmp_path / "w2.json"
     assert main(["--policy", "demonstrator", "--scenarios", "highway", "--episodes", "1", "--seed", "3",
                  "--override", "duration=2", "--no-progress", "--workers", "2", "--json", str(out)]) == 0
@@ -166,8 +170,6 @@ def test_incompatible_observation_spec(tmp_path, capsys):
 
 
 def test_incompatible_model_weights(tmp_path, capsys, checkpoint):
-    from trainers.checkpoint import load_checkpoint, save_checkpoint
-
     tensors, meta = load_checkpoint(checkpoint)
     meta["model_cfg"]["d_model"] = 32  # the stored weights are d_model=16
     bad = save_checkpoint(tmp_path / "wrong_size.pt", tensors, meta)
@@ -199,10 +201,6 @@ def test_malformed_override_and_arguments(capsys):
 
 
 def test_open_loop_on_a_logged_dataset(tmp_path, capsys, checkpoint):
-    from envs import make_env
-    from envs.dataset import write_dataset
-    from envs.demonstrator_policy import DemonstratorPolicy
-
     episodes = []
     for seed in (0, 1):
         env = make_env("highway", seed=seed, overrides={"duration": 4}, expert_labels=True)
@@ -235,17 +233,11 @@ def test_bad_dataset_folder(tmp_path, capsys, checkpoint):
 
 
 def test_checkpoint_labels_stay_apart():
-    from trainers.evaluate import _unique_labels
-
     assert _unique_labels(["runs/a/best.pt", "runs/b/best.pt"]) == ["a/best.pt", "b/best.pt"]
     assert _unique_labels(["x/best.pt", "x/best.pt"]) == ["x/best.pt", "x/best.pt #2"]
 
 
 def test_labels_name_the_checkpoints_and_are_checked(checkpoint, capsys):
-    from types import SimpleNamespace
-
-    from trainers.evaluate import _policies_from_args
-
     args = SimpleNamespace(policy=None, demonstrator_kind="rule", checkpoint=[str(checkpoint)] * 2, labels=["bc", "bc+ppo"])
     assert [p.label for p in _policies_from_args(args)] == ["bc", "bc+ppo"]
     code = main(["--checkpoint", str(checkpoint), str(checkpoint), "--labels", "bc", "--no-progress"])
@@ -253,10 +245,6 @@ def test_labels_name_the_checkpoints_and_are_checked(checkpoint, capsys):
 
 
 def test_policy_cache_reloads_a_checkpoint_overwritten_in_place(tmp_path):
-    import os
-
-    from trainers.evaluate import load_checkpoint_policy
-
     path = _save_small_policy(tmp_path / "last.pt")
     first, _ = load_checkpoint_policy(str(path), None)
     assert load_checkpoint_policy(str(path), None)[0] is first  # cached
@@ -264,3 +252,35 @@ def test_policy_cache_reloads_a_checkpoint_overwritten_in_place(tmp_path):
     stat = os.stat(path)
     os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))
     assert load_checkpoint_policy(str(path), None)[0] is not first
+
+
+def test_ill_typed_override_value_is_an_input_error(capsys):
+    code = main(["--policy", "demonstrator", "--scenarios", "highway", "--override", "lanes_count=abc",
+                 "--no-progress"])
+    _one_line_error(capsys, code, "--override lanes_count='abc'", "a number", "defaults to 3")
+    assert issubclass(EvalInputError, InputError)
+
+
+def test_numbers_of_either_kind_are_accepted_as_overrides(tmp_path):
+    out = tmp_path / "f.json"
+    assert main(["--policy", "demonstrator", "--scenarios", "highway", "--episodes", "1", "--no-progress",
+                 "--override", "duration=2.0", "vehicles_density=1.5", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["config"]["overrides"] == {"duration": 2.0, "vehicles_density": 1.5}
+
+
+def test_an_unexpected_error_keeps_its_traceback(monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("a bug in the evaluation")
+
+    monkeypatch.setattr(evaluate, "evaluate_policies", broken)
+    with pytest.raises(RuntimeError, match="a bug in the evaluation"):
+        main(["--policy", "demonstrator", "--scenarios", "highway", "--episodes", "1", *SHORT])
+
+
+def test_lookahead_demonstrator_runs_through_the_same_metrics(tmp_path):
+    out = tmp_path / "look.json"
+    assert main(["--policy", "demonstrator", "--demonstrator-kind", "lookahead", "--scenarios", "highway",
+                 "--episodes", "1", "--override", "duration=2", "--no-progress", "--json", str(out)]) == 0
+    policy = json.loads(out.read_text())["policies"]["demonstrator(lookahead)"]
+    assert policy["policy"] == {"kind": "demonstrator", "path": None, "demonstrator": "lookahead"}
+    assert policy["overall"]["episodes"] == 1 and SUMMARY_KEYS <= set(policy["overall"])

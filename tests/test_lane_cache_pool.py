@@ -6,9 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from highway_env.road.lane import StraightLane
+from highway_env.road.road import RoadNetwork
 
+import envs.observation.builder
 from envs import make_env
-from envs.make import IDLE
+from envs.observation import LaneCache, lane_cache_for
+from expertad.contract import Action
 
 
 def _builder(env):
@@ -21,8 +25,6 @@ def _flat(td):
 
 @pytest.mark.parametrize("name", ["highway", "roundabout", "merge"])
 def test_resets_share_the_cache_and_observations_are_unchanged(name, monkeypatch):
-    import envs.observation as observation
-
     shared = make_env(name, seed=3)
     shared.reset()
     first = _builder(shared).lanes
@@ -38,7 +40,7 @@ def test_resets_share_the_cache_and_observations_are_unchanged(name, monkeypatch
         td = env.reset()
         out = [_flat(td)]
         for _ in range(6):
-            td["action"] = torch.tensor(IDLE)
+            td["action"] = torch.tensor(Action.IDLE)
             td = env.step(td)
             out.append(_flat(td["next"]))
             td = env.step_mdp(td)
@@ -46,7 +48,8 @@ def test_resets_share_the_cache_and_observations_are_unchanged(name, monkeypatch
 
     a = make_env(name, seed=11)
     with_pool = rollout(a)
-    monkeypatch.setattr(observation, "lane_cache_for", lambda network, spacing, tile: observation.LaneCache(
+    # (the builder looks the pool up in its own module)
+    monkeypatch.setattr(envs.observation.builder, "lane_cache_for", lambda network, spacing, tile: LaneCache(
         network, spacing, tile))
     b = make_env(name, seed=11)
     without_pool = rollout(b)
@@ -68,11 +71,6 @@ def test_different_geometry_gets_its_own_cache():
 
 
 def test_unknown_lane_types_are_never_shared():
-    from highway_env.road.lane import StraightLane
-    from highway_env.road.road import RoadNetwork
-
-    from envs.observation import lane_cache_for
-
     class OddLane(StraightLane):
         pass
 

@@ -1,4 +1,4 @@
-"""Closed-loop metrics on hand-made episode records with known answers."""
+"""Closed-loop metrics (trainers.evaluation.metrics) on hand-made episode records with known answers."""
 
 from __future__ import annotations
 
@@ -6,28 +6,25 @@ import math
 
 import pytest
 
-from trainers.metrics import (
+from trainers.evaluation.metrics import (
     EpisodeRecord,
     aggregate,
     driving_score,
     episode_mean_abs_jerk,
     episode_mean_speed,
     episode_return,
+    expert_names_for,
     expert_usage,
     is_success,
     jerk,
-    mean_interval,
     offroad_events,
     paired_comparison,
-    percentile,
     route_completion,
-    sign_test,
-    student_t_quantile,
     summarize,
     time_to_collision,
     ttc_violation_share,
-    wilson_interval,
 )
+from trainers.evaluation.stats import mean_interval
 
 
 def make_episode(**kw) -> EpisodeRecord:
@@ -104,41 +101,6 @@ def test_time_to_collision():
     assert time_to_collision(-1.0, 5.0, 5.0) == 0.0
 
 
-def test_student_t_quantile_matches_tables():
-    assert student_t_quantile(0.975, 1) == pytest.approx(12.7062, abs=1e-3)
-    assert student_t_quantile(0.975, 4) == pytest.approx(2.7764, abs=1e-4)
-    assert student_t_quantile(0.975, 30) == pytest.approx(2.0423, abs=1e-4)
-    assert student_t_quantile(0.025, 9) == pytest.approx(-2.2622, abs=1e-4)
-
-
-def test_wilson_interval_known_values():
-    lo, hi = wilson_interval(5, 10)
-    assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
-    lo, hi = wilson_interval(0, 10)
-    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)
-    assert wilson_interval(0, 0) is None
-
-
-def test_mean_interval():
-    mean, (lo, hi) = mean_interval([1.0, 2.0, 3.0, 4.0, 5.0])
-    half = 2.7764 * math.sqrt(2.5 / 5)
-    assert mean == 3.0 and lo == pytest.approx(3 - half, abs=1e-3) and hi == pytest.approx(3 + half, abs=1e-3)
-    assert mean_interval([7.0]) == (7.0, None)
-
-
-def test_sign_test_exact():
-    result = sign_test([1, 1, 1, 1, 1, 0])
-    assert result["wins"] == 5 and result["losses"] == 0 and result["ties"] == 1
-    assert result["p_value"] == pytest.approx(2 / 32)
-    assert sign_test([1, -1])["p_value"] == 1.0
-    assert sign_test([])["p_value"] == 1.0
-
-
-def test_percentile():
-    assert percentile([3.0, 1.0, 2.0, 4.0], 50) == 2.5
-    assert percentile([1.0, 2.0], 90) == pytest.approx(1.9)
-
-
 def test_summarize_known_answers():
     episodes = [
         make_episode(seed=0, speeds=[10.0], rewards=[1.0], latencies_ms=[1.0, 3.0], expert_counts=[2, 0]),
@@ -160,6 +122,11 @@ def test_summarize_known_answers():
 
 def test_expert_usage_empty_for_dense_policies():
     assert expert_usage([make_episode()]) == {}
+
+
+def test_expert_names_follow_the_model_config():
+    assert expert_names_for(8)[:2] == ["tracking", "mapping"] and len(expert_names_for(8)) == 8
+    assert expert_names_for(3) == ["expert_0", "expert_1", "expert_2"]
 
 
 def test_aggregate_per_scenario_group_overall():

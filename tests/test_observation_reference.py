@@ -18,6 +18,7 @@ from envs.observation import (
     EgoFrame,
     ObservationBuilder,
 )
+from envs.observation.world import FOOTPRINT_UX
 
 
 def _within_radius(lanes, x, y, radius):
@@ -57,10 +58,10 @@ def _reference_map(builder, frame):
 def _cell(builder, ex, ey):
     """Ego-frame point -> (row, col) of the BEV grid, or None (the builder's operations, one point at a time)."""
     c = builder.config
-    row = int(np.floor((ex - c.bev_x_range[0]) * (1.0 / builder.cell_x)))
+    row = int(np.floor((ex - c.bev_x_range[0]) * (1.0 / builder.raster.cell_x)))
     col = c.bev_y_range[0] - ey
-    if builder.cell_y != 1.0:
-        col *= 1.0 / builder.cell_y
+    if builder.raster.cell_y != 1.0:
+        col *= 1.0 / builder.raster.cell_y
     col = int(np.floor(col))
     return (row, col) if 0 <= row < c.bev_rows and 0 <= col < c.bev_cols else None
 
@@ -80,7 +81,7 @@ def _reference_bev(builder, frame):
     velocity = np.concatenate([part for f in builder.frames for part in f.footprint_velocity])
     ego_v = np.asarray(builder.frames[-1].ego[3:5])
     rel_v = np.clip(frame.vectors(velocity - ego_v) * (1.0 / c.bev_velocity_scale), -1.0, 1.0)
-    n_foot, box = len(builder._FOOT_UX), 0
+    n_foot, box = len(FOOTPRINT_UX), 0
     for t, f in enumerate(builder.frames):
         px, py = frame.xy(np.concatenate(f.footprint_x), np.concatenate(f.footprint_y))
         for i, (a, b) in enumerate(zip(px.tolist(), py.tolist())):  # point by point: the last one wins
@@ -119,7 +120,7 @@ def test_map_and_bev_match_the_references(name):
         got = builder._map(frame, block, d2)
         want = _reference_map(builder, frame)
         assert got.tobytes() == want.tobytes(), (name, x, y, h)
-        got = builder._bev(frame, block, dx, dy, d2)
+        got = builder.raster.draw(frame, builder.frames, builder.lanes, block, dx, dy, d2)
         want = _reference_bev(builder, frame)
         assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), (name, x, y, h)
     env.close()

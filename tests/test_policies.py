@@ -21,8 +21,8 @@ from policies import (
     model_of,
     save_policy,
 )
-from policies.actor_critic import DEFAULT_OBS_SHAPES
-from trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from expertad.contract import DEFAULT_OBS_SHAPES
+from policies.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 
 TINY = {"d_model": 16, "heads": 2, "tau": 8, "planner_hidden": 32, "bev_hidden": 4}
 
@@ -134,7 +134,7 @@ def test_rng_state_round_trip(tmp_path):
 
     import numpy as np
 
-    from trainers.checkpoint import get_rng_state, set_rng_state
+    from policies.checkpoint import get_rng_state, set_rng_state
 
     meta = {"kind": "bc", "model_kind": "dense", "model_cfg": {}, "obs_spec": {}, "counters": {}, "config": {}}
     save_checkpoint(tmp_path / "r.pt", {"rng": get_rng_state()}, meta)

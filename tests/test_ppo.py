@@ -9,7 +9,7 @@ from tensordict.nn import InteractionType, TensorDictModule
 from torch import nn
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
-from trainers.ppo_loss import ExpertPPOLoss, categorical_kl, total_loss, value_from_actor_output
+from trainers.objectives.ppo import ExpertPPOLoss, categorical_kl, total_loss, value_from_actor_output
 
 N_EXPERTS, TOP_K, N_ACTIONS, OBS = 4, 2, 5, 6
 
@@ -160,26 +160,25 @@ FPB = 16
 
 
 def make_cfg(run_dir, *overrides):
-    from hydra import compose, initialize_config_dir
+    from trainers.common.cli import compose_config
 
     base = [
         f"run_dir={run_dir}",
-        "model.d_model=16", "+model.heads=2", "+model.tau=8", "+model.planner_hidden=32", "+model.bev_hidden=4",
+        "model.d_model=16", "model.heads=2", "model.tau=8", "model.planner_hidden=32", "model.bev_hidden=4",
         "model.top_k=2",
         f"train.total_frames={2 * FPB}", "train.warmup_frames=0", f"train.actor_ramp_frames={FPB}",
-        f"collector.frames_per_batch={FPB}", "collector.async=false", "collector.envs_per_worker=1",
+        f"collector.frames_per_batch={FPB}", "collector.asynchronous=false", "collector.envs_per_worker=1",
         "optim.mini_batch_size=8", "optim.num_epochs=2",
         "logger.eval_interval_frames=0", "logger.progress_bar=false", "logger.eval_episodes=1",
         f"checkpoint.interval_frames={FPB}",
         "+env.overrides.vehicles_count=8", "+env.overrides.duration=8",
     ]
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-        return compose("ppo_finetune", overrides=base + list(overrides))
+    return compose_config("ppo_finetune", base + list(overrides))
 
 
 def write_bc_checkpoint(path):
     from policies import make_actor_critic_from_config, save_policy
-    from policies.actor_critic import DEFAULT_OBS_SHAPES
+    from expertad.contract import DEFAULT_OBS_SHAPES
 
     torch.manual_seed(123)
     actor, _ = make_actor_critic_from_config(TINY_MODEL, DEFAULT_OBS_SHAPES)
@@ -188,13 +187,13 @@ def write_bc_checkpoint(path):
 
 
 def model_tensors(path):
-    from trainers.checkpoint import load_checkpoint
+    from policies.checkpoint import load_checkpoint
 
     return load_checkpoint(path)[0]["model"]
 
 
 def test_two_iterations_end_to_end(tmp_path):
-    from trainers.checkpoint import load_checkpoint
+    from policies.checkpoint import load_checkpoint
     from trainers.ppo_finetune import train
 
     init = tmp_path / "bc.pt"
@@ -230,7 +229,7 @@ def test_actor_frozen_during_critic_warmup(tmp_path):
 
 
 def test_resume_repeats_an_uninterrupted_run(tmp_path):
-    from trainers.checkpoint import load_checkpoint
+    from policies.checkpoint import load_checkpoint
     from trainers.ppo_finetune import train
 
     extra = ["collector.reset_at_each_iter=true", "loss.entropy_coeff=0.01"]
@@ -268,9 +267,9 @@ def failing_env_factory(name, *, after, **kwargs):
 
 
 def test_failing_env_stops_training_and_keeps_the_last_checkpoint(tmp_path):
-    from trainers.checkpoint import load_checkpoint
+    from policies.checkpoint import load_checkpoint
     from trainers.ppo_finetune import train
-    from trainers.ppo_utils import EnvironmentFailure
+    from trainers.rl.learner import EnvironmentFailure
 
     cfg = make_cfg(tmp_path / "run", f"train.total_frames={4 * FPB}")
     with pytest.raises(EnvironmentFailure, match="simulated simulator crash") as info:
@@ -299,7 +298,7 @@ def _never_called(*args, **kwargs):
 ])
 def test_invalid_config_rejected_before_any_env(tmp_path, override, message):
     from trainers.ppo_finetune import train
-    from trainers.ppo_utils import ConfigError
+    from trainers.config import ConfigError
 
     with pytest.raises(ConfigError, match=message):
         train(make_cfg(tmp_path / "run", override), env_factory=_never_called)
@@ -308,8 +307,10 @@ def test_invalid_config_rejected_before_any_env(tmp_path, override, message):
 def test_collision_penalty_on_exactly_the_crash_step(tmp_path):
     """Through the PPO pipeline's own factories (env fns, collector, actor)."""
     from policies import make_actor_critic_from_config
-    from policies.actor_critic import DEFAULT_OBS_SHAPES
-    from trainers.ppo_utils import episode_stats, make_collector, make_env_fns
+    from expertad.contract import DEFAULT_OBS_SHAPES
+    from trainers.rl.diagnostics import episode_stats
+    from trainers.rl.envs import make_env_fns
+    from trainers.rl.learner import make_collector
 
     coef = 2.5
     cfg = make_cfg(tmp_path / "run", f"env.collision_penalty={coef}", "+env.overrides.vehicles_density=3",
@@ -341,8 +342,9 @@ def test_envs_per_worker_batches_the_slots_of_a_worker(tmp_path):
     """A worker with envs_per_worker=2 steps a SerialEnv of 2 slots; each slot keeps its own scenario
     and seed, and a batch is [2 envs, T steps]."""
     from policies import make_actor_critic_from_config
-    from policies.actor_critic import DEFAULT_OBS_SHAPES
-    from trainers.ppo_utils import make_collector, make_env_fns, make_probe_env_fn
+    from expertad.contract import DEFAULT_OBS_SHAPES
+    from trainers.rl.envs import make_env_fns, make_probe_env_fn
+    from trainers.rl.learner import make_collector
 
     cfg = make_cfg(tmp_path / "run", "collector.envs_per_worker=2", "env.scenarios=[highway,highway-dense]")
     fns = make_env_fns(cfg)
@@ -382,7 +384,7 @@ def test_two_iterations_with_batched_envs(tmp_path):
 def test_value_trunk_grad_switch(trunk_grad):
     """With the switch off, a value loss reaches the value head only; the outputs are unchanged."""
     from policies import make_actor_critic_from_config, model_of
-    from policies.actor_critic import DEFAULT_OBS_SHAPES
+    from expertad.contract import DEFAULT_OBS_SHAPES
 
     torch.manual_seed(0)
     actor, critic = make_actor_critic_from_config(TINY_MODEL, DEFAULT_OBS_SHAPES)

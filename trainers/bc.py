@@ -3,12 +3,13 @@
     python trainers/bc.py data.path=DIR model=expert|dense run_dir=RUN_DIR train.epochs=E
     python trainers/bc.py                                   # collects the default demo dataset first
     python trainers/bc.py -m model.top_k=2,4,8              # ablation sweep, one run dir per job
-    python trainers/bc.py run_dir=RUN_DIR train.epochs=2E train.resume=true   # continue a run
+    python trainers/bc.py run_dir=RUN_DIR train.epochs=2E resume=true         # continue a run
     python trainers/bc.py dagger.rounds=2                   # DAgger after the BC epochs
 
 Loss: action cross-entropy + waypoint L2 + alpha_4 switch loss (+ optional value warm start).
 Every epoch: validation on held-out episodes (open-loop L2 / collision at 1/2/3 s, action accuracy,
-per-expert load, routing entropy), `RUN_DIR/checkpoints/last.pt`, and `best.pt` by validation loss.
+per-expert load, routing entropy), `RUN_DIR/checkpoints/last.pt` (every `checkpoint.interval_epochs`),
+and `best.pt` by validation loss. Config schema: trainers/config/schema.py (BCConfig).
 `train.epochs` is the total number of epochs of the run: a resume continues up to it. Ctrl-C stops
 after the current step and writes `last.pt`, from which a resume continues exactly.
 """
@@ -16,12 +17,9 @@ after the current step and writes `last.pt`, from which a resume continues exact
 from __future__ import annotations
 
 import math
-import random
 import sys
 from pathlib import Path
 
-import hydra
-import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
@@ -30,75 +28,29 @@ if __package__ in (None, ""):  # `python trainers/bc.py` from the repository roo
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from policies import make_actor_critic_from_config, model_of, obs_shapes_of_config, policy_meta  # noqa: E402
+from policies.checkpoint import CheckpointError, get_rng_state, load_checkpoint, save_checkpoint, set_rng_state  # noqa: E402
 from policies.models import model_config  # noqa: E402
-from trainers.bc_utils import (  # noqa: E402
-    BCData,
-    Timer,
-    bc_loss,
-    dagger_rollouts,
-    epoch_batches,
-    make_bc_data,
-    make_logger,
-    validate_bc_config,
-)
-from trainers.checkpoint import CheckpointError, get_rng_state, load_checkpoint, save_checkpoint, set_rng_state  # noqa: E402
-from trainers.open_loop import OpenLoopMetrics  # noqa: E402
-
-
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
-
-def resolve_run_dir(cfg: DictConfig) -> Path:
-    """cfg.run_dir; in a Hydra multirun with a run_dir given on the command line, RUN_DIR/<job number>."""
-    run_dir = Path(str(cfg.run_dir))
-    try:
-        from hydra.core.hydra_config import HydraConfig
-        from hydra.types import RunMode
-
-        hc = HydraConfig.get()
-        if hc.mode == RunMode.MULTIRUN and Path(hc.runtime.output_dir).resolve() != run_dir.resolve():
-            run_dir = run_dir / str(hc.job.num)
-    except ValueError:  # no Hydra context (tests call train() directly)
-        pass
-    return run_dir
-
-
-@torch.no_grad()
-def evaluate(actor, val, batch_size: int, weights) -> dict[str, float]:
-    """Validation loss and open-loop metrics on the held-out episodes (eval mode: no router noise)."""
-    model = model_of(actor)
-    was_training = model.training
-    model.eval()
-    metrics = OpenLoopMetrics()
-    sums, n = {}, 0
-    for start in range(0, val.batch_size[0], batch_size):
-        batch = val[start : start + batch_size]
-        out = actor[0](batch.clone())  # the model outputs; no action sampling needed
-        _, parts = bc_loss(out, batch, weights)
-        b = batch.batch_size[0]
-        for k, v in parts.items():
-            sums[k] = sums.get(k, 0.0) + float(v) * b
-        n += b
-        metrics.update(out, batch["action"], batch["future_ego"], batch["future_ego_mask"], batch["future_agents"],
-                       batch["future_agents_mask"])
-    model.train(was_training)
-    return {**{k: v / max(n, 1) for k, v in sums.items()}, **metrics.compute()}
+from trainers.common.cli import resolve_run_dir, run_trainer  # noqa: E402
+from trainers.common.logging import Timer, close_logger, make_logger  # noqa: E402
+from trainers.common.seeding import seed_everything  # noqa: E402
+from trainers.config import validate_config  # noqa: E402
+from trainers.imitation.dagger import dagger_rollouts, load_part, save_part  # noqa: E402
+from trainers.imitation.data import epoch_batches, make_bc_data  # noqa: E402
+from trainers.imitation.validation import validate_open_loop  # noqa: E402
+from trainers.objectives.bc import bc_loss, loss_weights  # noqa: E402
 
 
 def train(cfg: DictConfig) -> dict:
     """The whole BC run; returns the last validation metrics (and `interrupted`)."""
-    validate_bc_config(cfg)
+    validate_config(cfg, "bc")
     run_dir = resolve_run_dir(cfg)
     ckpt_dir = run_dir / "checkpoints"
-    if cfg.train.num_threads:
-        torch.set_num_threads(int(cfg.train.num_threads))
+    if cfg.num_threads:
+        torch.set_num_threads(int(cfg.num_threads))
     mcfg = model_config(cfg.model)  # observation sizes default to docs/CONTRACTS.md
     obs_shapes = obs_shapes_of_config(mcfg)
     resume_from = None
-    if cfg.train.resume:  # check the checkpoint before loading any data
+    if cfg.resume:  # check the checkpoint before loading any data
         resume_from = load_checkpoint(ckpt_dir / "last.pt", model_kind=mcfg.kind, kind="bc")
         if resume_from[1]["model_cfg"] != mcfg.to_dict():
             diff = sorted(k for k, v in mcfg.to_dict().items() if resume_from[1]["model_cfg"].get(k) != v)
@@ -109,7 +61,7 @@ def train(cfg: DictConfig) -> dict:
     actor, _critic = make_actor_critic_from_config(mcfg.to_dict(), obs_shapes)
     model = model_of(actor)
     optimizer = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay))
-    weights = {k: float(v) for k, v in cfg.loss.items() if k != "gamma"}
+    weights = loss_weights(cfg.loss)
     counters = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "dagger_round": 0, "best_val_loss": math.inf}
     dagger_dir = run_dir / "dagger"
 
@@ -119,13 +71,13 @@ def train(cfg: DictConfig) -> dict:
         optimizer.load_state_dict(tensors["optimizer"])
         counters.update(meta["counters"])
         for r in range(int(counters["dagger_round"])):  # the aggregate as it was
-            part = torch.load(dagger_dir / f"round_{r}.pt", weights_only=False)
+            part = load_part(dagger_dir / f"round_{r}.pt")
             for _ in range(int(cfg.dagger.repeat)):
                 train_data.add(part)
         set_rng_state(tensors["rng"])
         print(f"[bc] resumed {ckpt_dir / 'last.pt'} at epoch {counters['epoch']} step {counters['step_in_epoch']}")
 
-    logger = make_logger(cfg, run_dir)
+    logger = make_logger(cfg.logger, run_dir)
     config_plain = OmegaConf.to_container(cfg, resolve=True)
     config_plain["run_dir"] = str(run_dir)
 
@@ -153,8 +105,7 @@ def train(cfg: DictConfig) -> dict:
                     part, stats = dagger_rollouts(actor, list(cfg.dagger.scenarios), int(cfg.dagger.episodes),
                                                   int(cfg.dagger.seed) + 100_000 * r, int(cfg.dagger.max_steps),
                                                   float(cfg.loss.gamma), first_episode_id=10_000_000 * (r + 1))
-                dagger_dir.mkdir(parents=True, exist_ok=True)
-                torch.save(part, dagger_dir / f"round_{r}.pt")
+                save_part(part, dagger_dir / f"round_{r}.pt")
                 for _ in range(int(cfg.dagger.repeat)):  # oversampling of the learner-visited states
                     train_data.add(part)
                 counters["dagger_round"] = r + 1
@@ -171,7 +122,7 @@ def train(cfg: DictConfig) -> dict:
             batches = epoch_batches(len(train_data), int(cfg.train.batch_size), int(cfg.seed), epoch)
             sums, seen = {}, 0
             bar = tqdm(total=len(batches), initial=int(counters["step_in_epoch"]), desc=f"epoch {epoch + 1}/{total_epochs}",
-                       disable=not cfg.train.progress, leave=False)
+                       disable=not cfg.logger.progress_bar, leave=False)
             for idx in batches[int(counters["step_in_epoch"]):]:
                 rng_before_step = get_rng_state()
                 with timer.section("data"):
@@ -181,8 +132,9 @@ def train(cfg: DictConfig) -> dict:
                     loss, parts = bc_loss(out, batch, weights)
                     optimizer.zero_grad(set_to_none=True)
                     loss.backward()
-                    if cfg.train.grad_clip > 0:
-                        parts["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(), float(cfg.train.grad_clip))
+                    if cfg.optim.max_grad_norm > 0:
+                        parts["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(),
+                                                                            float(cfg.optim.max_grad_norm))
                     optimizer.step()
                 counters["step_in_epoch"] += 1
                 counters["global_step"] += 1
@@ -200,14 +152,15 @@ def train(cfg: DictConfig) -> dict:
             bar.close()
 
             with timer.section("validation"):
-                val_metrics = evaluate(actor, val, max(256, int(cfg.train.batch_size)), weights)
+                val_metrics = validate_open_loop(actor, val, max(256, int(cfg.train.batch_size)), weights)
             counters["epoch"] = epoch + 1
             counters["step_in_epoch"] = 0
             improved = val_metrics["loss"] < counters["best_val_loss"]
             if improved:
                 counters["best_val_loss"] = float(val_metrics["loss"])
             with timer.section("checkpoint"):
-                save("last.pt", rng_before_step)
+                if counters["epoch"] % int(cfg.checkpoint.interval_epochs) == 0 or counters["epoch"] == total_epochs:
+                    save("last.pt", rng_before_step)
                 if improved:
                     save("best.pt", rng_before_step)
             if logger is not None:
@@ -231,28 +184,22 @@ def train(cfg: DictConfig) -> dict:
         # rng_before_step the RNG state at the start of the next one, so a resume is exact.
         save("last.pt", rng_before_step, interrupted=True)
         print(f"[bc] interrupted: wrote {ckpt_dir / 'last.pt'} (epoch {counters['epoch']}, "
-              f"step {counters['step_in_epoch']}); continue with train.resume=true")
+              f"step {counters['step_in_epoch']}); continue with resume=true")
         return {**val_metrics, "interrupted": True}
     finally:
-        if logger is not None and hasattr(logger, "experiment") and hasattr(logger.experiment, "files"):
-            for f in logger.experiment.files.values():
-                f.close()
+        close_logger(logger)
     if total_epochs == 0 or not val_metrics:  # nothing left to train: report the current model
-        val_metrics = evaluate(actor, val, max(256, int(cfg.train.batch_size)), weights)
+        val_metrics = validate_open_loop(actor, val, max(256, int(cfg.train.batch_size)), weights)
         if not (ckpt_dir / "last.pt").exists():
             save("last.pt", get_rng_state())
     return {**val_metrics, "interrupted": False}
 
 
-@hydra.main(config_path="../configs", config_name="bc", version_base=None)
-def main(cfg: DictConfig) -> float:
-    try:
-        result = train(cfg)
-    except (ValueError, FileNotFoundError) as err:  # CheckpointError, DatasetError, config errors
-        print(f"bc.py: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
-    return float(result.get("loss", float("nan")))  # Hydra sweepers read the return value
+def _result(cfg: DictConfig) -> float:
+    return float(train(cfg).get("loss", float("nan")))  # Hydra sweepers read the return value
 
+
+main = run_trainer(_result, config_name="bc", trainer="bc", prog="bc.py")
 
 if __name__ == "__main__":
     main()

@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
 
     if not bc_ckpt.exists():
         _run([py, "trainers/bc.py", f"data.path={data}", "model=expert", f"run_dir={bc_dir}",
-              f"train.epochs={args.bc_epochs}", f"seed={args.seed}", "train.num_threads=1"],
+              f"train.epochs={args.bc_epochs}", f"seed={args.seed}", "num_threads=1"],
              "2/4 behaviour cloning (Expert-ADS)")
     else:
         print(f"== 2/4 BC checkpoint exists: {bc_ckpt}")

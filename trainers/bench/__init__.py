@@ -28,6 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     if name not in SUBCOMMANDS:
         print(f"expertad-bench: unknown subcommand {name!r}; expected one of {sorted(SUBCOMMANDS)}", file=sys.stderr)
         return 2
+    # Imported on demand: each subcommand pulls in different heavy modules (torchrl, highway-env, SB3).
     module = importlib.import_module(f"trainers.bench.{name}")
     return int(module.main(rest) or 0)
 

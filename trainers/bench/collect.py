@@ -21,7 +21,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from envs.collect import _worker_init, collect, run_jobs
+import torch
+
+from envs.collect import collect, init_worker, run_jobs
 
 
 def _warm_rate(scenario: str, episodes: int, seed: int, workers: int, pool) -> float:
@@ -50,10 +52,8 @@ def main(argv: list[str] | None = None) -> int:
                                 workers=workers, progress=False)
                     rates[workers].append(m["transitions"] / (time.perf_counter() - t0))
     else:
-        import torch
-
         torch.set_num_threads(1)
-        pool = mp.get_context("spawn").Pool(2, initializer=_worker_init)
+        pool = mp.get_context("spawn").Pool(2, initializer=init_worker)
         try:
             # warm-up: build the env in this process and in both workers (one episode each)
             run_jobs([(args.scenario, args.seed, "rule")], 1, progress=False)

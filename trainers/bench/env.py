@@ -20,8 +20,10 @@ import time
 
 import numpy as np
 import torch
+from torchrl.collectors import MultiSyncCollector
 
-from envs.make import IDLE, env_factory, make_env
+from envs.make import env_factory, make_env
+from expertad.contract import Action
 from envs.scenarios import SCENARIOS
 
 
@@ -51,7 +53,7 @@ def _time_overhead(name: str, steps: int, warmup: int, seed: int) -> dict[str, f
     td = ours.reset()
     full_times: list[float] = []
     for _ in range(warmup + steps):
-        td["action"] = torch.tensor(IDLE)
+        td["action"] = torch.tensor(int(Action.IDLE))
         t0 = time.perf_counter()
         td = ours.step(td)
         full_times.append(time.perf_counter() - t0)
@@ -75,8 +77,6 @@ def _collector_scaling(name: str, frames: int, batches: int, seed: int) -> tuple
 
     Sync workers wait for the main process between batches, so the idle collector does not compete.
     """
-    from torchrl.collectors import MultiSyncCollector
-
     def collector(workers: int) -> MultiSyncCollector:
         factories = [functools.partial(env_factory, name, seed=seed + w) for w in range(workers)]
         return MultiSyncCollector(factories, policy=None, frames_per_batch=frames, total_frames=-1)

@@ -30,6 +30,8 @@ import torch
 from tensordict import TensorDict
 from torch.utils.flop_counter import FlopCounterMode
 
+from expertad import build_model
+
 VARIANTS = ("expert", "expert_all_dense", "dense")
 
 
@@ -54,8 +56,6 @@ def random_obs(cfg, batch: int, seed: int = 0) -> TensorDict:
 
 
 def make_variants(overrides: dict | None = None, seed: int = 0) -> dict:
-    from expertad import build_model
-
     torch.manual_seed(seed)
     base = dict(overrides or {})
     expert = build_model({**base, "kind": "expert", "top_k": 4, "sparse_attention": True})

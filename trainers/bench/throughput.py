@@ -7,7 +7,7 @@ Rows, measured in one run, interleaved (raw, ppo x1, ppo x2, sb3, raw, ppo x1, .
   actions, no observation building, no policy: the simulator's rate;
 - torchrl env.step: `envs.make_env` of the same scenario (structured observation, transforms),
   random actions, no policy;
-- PPO, 1 worker / 2 workers: the real trainer (`trainers.ppo_finetune.train`) with
+- PPO, 1 worker / 2 workers: the real trainer (`trainers.rl.loop.train_ppo`) with
   MultiAsyncCollector (collection overlaps the update), steady-state frames/s (from the first
   batch's arrival; process start-up and the first batch excluded);
 - SB3 PPO (if stable-baselines3 is installed): MlpPolicy on the raw gym env with highway-env's
@@ -28,21 +28,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import gymnasium as gym
+import highway_env  # noqa: F401  (registers the ids)
 import numpy as np
+import torch
+from torchrl.envs import ExplorationType, set_exploration_type
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[2] / "configs")
-LIGHT_MODEL = ["model.d_model=32", "+model.heads=2", "+model.tau=16", "+model.planner_hidden=64", "+model.bev_hidden=8"]
+from envs import make_env
+from envs.make import make_raw_env, scenario_config
+from envs.scenarios import get_scenario
+from policies import make_actor_critic, model_of
+from trainers.common.cli import compose_config
+from trainers.rl.loop import train_ppo
+
+LIGHT_MODEL = ["model.d_model=32", "model.heads=2", "model.tau=16", "model.planner_hidden=64", "model.bev_hidden=8"]
 
 
 def raw_env_rate(scenario: str, steps: int, seed: int) -> float:
-    from envs.make import make_raw_env
-
     env = make_raw_env(scenario)
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
@@ -59,10 +68,6 @@ def raw_env_rate(scenario: str, steps: int, seed: int) -> float:
 
 
 def torchrl_env_rate(scenario: str, steps: int, seed: int) -> float:
-    import torch
-
-    from envs import make_env
-
     torch.manual_seed(seed)
     env = make_env(scenario, seed=seed)
     env.rollout(3, break_when_any_done=False)  # warm-up
@@ -74,24 +79,18 @@ def torchrl_env_rate(scenario: str, steps: int, seed: int) -> float:
 
 
 def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:
-    from hydra import compose, initialize_config_dir
-
-    from trainers.ppo_finetune import train
-
     with tempfile.TemporaryDirectory() as run_dir:
         overrides = [
             f"run_dir={run_dir}", f"env.scenarios=[{scenario}]", f"seed={args.seed}",
-            f"collector.num_workers={workers}", "collector.async=true",
+            f"collector.num_workers={workers}", "collector.asynchronous=true",
             f"collector.envs_per_worker={args.envs_per_worker}",
             f"collector.frames_per_batch={args.frames_per_batch}",
             f"train.total_frames={frames}", "train.warmup_frames=0", "train.actor_ramp_frames=0",
             f"optim.num_epochs={args.epochs}", f"optim.mini_batch_size={args.mini_batch_size}",
-            "logger.eval_interval_frames=0", "logger.backend=null", "logger.progress_bar=false",
+            "logger.eval_interval_frames=0", "logger.backend=none", "logger.progress_bar=false",
             f"checkpoint.interval_frames={10 * frames}", "resume=false", "loss.kl_bc_coeff=0",
         ] + (LIGHT_MODEL if args.light else [])
-        with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-            cfg = compose("ppo_finetune", overrides=overrides)
-        summary = train(cfg)
+        summary = train_ppo(compose_config("ppo_finetune", overrides))
     m = summary["last_metrics"]
     return {"fps": float(m.get("time/fps_steady", m["time/fps_total"])), "update_s": float(m["time/update"])}
 
@@ -99,16 +98,7 @@ def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:
 def policy_forward_ms(scenario: str, batch: int, args) -> float:
     """Median time [ms] of one collection-mode actor forward on `batch` observations (the model the
     PPO rows train, 1 torch thread, no grad, deterministic routing)."""
-    import torch
-    from hydra import compose, initialize_config_dir
-    from torchrl.envs import ExplorationType, set_exploration_type
-
-    from envs import make_env
-    from policies import make_actor_critic, model_of
-    from trainers.ppo_utils import plain_config
-
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-        cfg = compose("ppo_finetune", overrides=LIGHT_MODEL if args.light else [])
+    cfg = compose_config("ppo_finetune", LIGHT_MODEL if args.light else [])
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     env = make_env(scenario, seed=args.seed)
@@ -129,18 +119,10 @@ def policy_forward_ms(scenario: str, batch: int, args) -> float:
 
 
 def sb3_rate(scenario: str, frames: int, args) -> float | None:
-    try:
+    try:  # the optional `bench` extra
         from stable_baselines3 import PPO
     except ImportError:
         return None
-    import torch
-
-    import gymnasium as gym
-    import highway_env  # noqa: F401  (registers the ids)
-
-    from envs.make import scenario_config
-    from envs.scenarios import get_scenario
-
     torch.set_num_threads(1)
     # make_raw_env's observation is empty (the cheap baseline); SB3 gets highway-env's Kinematics.
     sc = get_scenario(scenario)
@@ -159,8 +141,6 @@ def sb3_rate(scenario: str, frames: int, args) -> float | None:
 
 def frame_costs(med: dict[str, float], update_s: float, forward_ms: float, args) -> dict[str, float]:
     """Per-frame costs [ms] and the frames/s bounds they imply (module docstring)."""
-    import os
-
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     env_ms = 1e3 / med["torchrl"]
     forward_share_ms = forward_ms / args.envs_per_worker  # one batched forward serves envs_per_worker frames

@@ -30,12 +30,16 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
+from expertad.errors import InputError
+
 __all__ = [
     "CHECKPOINT_FORMAT",
     "SCHEMA_VERSION",
     "CheckpointError",
     "save_checkpoint",
     "load_checkpoint",
+    "atomic_torch_save",
+    "load_tensor_file",
     "get_rng_state",
     "set_rng_state",
 ]
@@ -47,7 +51,7 @@ KINDS = ("bc", "ppo")
 MODEL_KINDS = ("expert", "dense")
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint that cannot be used; the message names the file and the problem (one line)."""
 
 
@@ -97,6 +101,14 @@ def save_checkpoint(path: str | os.PathLike, tensors: Mapping[str, Any], meta: M
         "tensors": dict(tensors),
         "meta": meta_json,
     }
+    atomic_torch_save(payload, path)
+    return path
+
+
+def atomic_torch_save(payload: Any, path: str | os.PathLike) -> Path:
+    """`torch.save(payload)` to a temporary file beside `path`, fsync, then `os.replace`: a crash
+    mid-write leaves the previous file intact and no temporary file behind."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -113,6 +125,21 @@ def save_checkpoint(path: str | os.PathLike, tensors: Mapping[str, Any], meta: M
             pass
         raise
     return path
+
+
+def load_tensor_file(path: str | os.PathLike, map_location: str | torch.device = "cpu", what: str = "tensor file") -> Any:
+    """`torch.load(weights_only=True)` of a file of tensors and plain containers; CheckpointError names the file."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"{path}: {what} file not found")
+    if not path.is_file():
+        raise CheckpointError(f"{path}: not a file (expected a {what} written by this project)")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as err:
+        raise CheckpointError(f"{path}: not loadable with weights_only=True ({_first_sentence(err)})") from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as err:
+        raise CheckpointError(f"{path}: truncated or not a {what} ({_first_sentence(err)})") from None
 
 
 def _first_sentence(err: BaseException) -> str:
@@ -136,16 +163,7 @@ def load_checkpoint(
     "bc"|"ppo"). Every problem raises CheckpointError naming the file.
     """
     path = Path(path)
-    if not path.exists():
-        raise CheckpointError(f"{path}: checkpoint file not found")
-    if not path.is_file():
-        raise CheckpointError(f"{path}: not a file (expected a checkpoint written by save_checkpoint)")
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as err:
-        raise CheckpointError(f"{path}: not loadable with weights_only=True ({_first_sentence(err)})") from None
-    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as err:
-        raise CheckpointError(f"{path}: truncated or not a checkpoint ({_first_sentence(err)})") from None
+    payload = load_tensor_file(path, map_location, what="checkpoint")
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not an expertad checkpoint (no format={CHECKPOINT_FORMAT!r} marker)")
     version = payload.get("schema_version")

@@ -1,7 +1,7 @@
-"""Open-loop metrics on held-out logged trajectories (DESIGN.md, "Metrics"); pure tensor functions.
+"""Open-loop metrics on held-out logged trajectories (docs/evaluation.md); pure tensor functions.
 
-Shared by BC validation and `expertad-eval-env`. Horizons are policy steps t+1, t+2, t+3 (1 Hz, so
-1 s, 2 s, 3 s). Positions are in the *current* ego frame (x forward, y left) [m].
+Shared by BC validation and `expertad-eval-env --dataset`. Horizons are policy steps t+1, t+2, t+3
+(1 Hz, so 1 s, 2 s, 3 s). Positions are in the *current* ego frame (x forward, y left) [m].
 
 - L2 at h: Euclidean distance between the planned waypoint and the logged future ego position at
   horizon h, averaged over samples whose future at h exists (episode not ended before t+h).
@@ -16,7 +16,7 @@ Shared by BC validation and `expertad-eval-env`. Horizons are policy steps t+1, 
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import torch
 

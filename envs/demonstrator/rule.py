@@ -1,162 +1,21 @@
-"""Demonstrator drivers that label states with one of the 5 meta-actions.
-
-`make_demonstrator(scenario_name, kind="rule"|"lookahead", seed=None)` returns an object with
-`reset()` and `act(env_unwrapped) -> int`, an index into 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT,
-3 FASTER, 4 SLOWER that is always in `env_unwrapped.action_type.get_available_actions()`.
-
-RuleDemonstrator (default, "rule")
-    An IDM/MOBIL-style driver. IDM (Treiber et al. 2000) proposes the longitudinal meta-action
-    from the gap and closing speed to the leader of the lane; MOBIL (Kesting et al. 2007) proposes
-    lane changes when the IDM acceleration gained in a side lane exceeds a threshold and the new
-    follower would not have to brake harder than `max_braking_imposed`. Every candidate then goes
-    through a time-to-collision safety check: the ego's own controller (the MDPVehicle dynamics,
-    which the driver knows) is rolled out for a few seconds for the candidate followed by a
-    fallback (hold, or slow down), the other vehicles are extrapolated along their lanes/routes
-    with their current speed and acceleration, and a candidate is only taken if the predicted
-    longitudinal and lateral clearances stay above time-growing margins. When no candidate is safe,
-    the one whose first predicted conflict is latest (then with the largest clearance) is taken.
-    Scenario rules on top: keep right on highways; overtake in `two-way` only when the oncoming
-    lane is clear for the whole manoeuvre (a long horizon against oncoming traffic); move right
-    toward the exit lane in `exit`; give way (gap acceptance over a longer horizon) at the
-    intersection and in the roundabout, where vehicles cross at any heading.
-
-LookaheadDemonstrator ("lookahead", privileged)
-    Exhaustive search over short action sequences on deep copies of the simulator (the other
-    vehicles react as they really will), scoring crash-free return; the rule driver's choice breaks
-    ties and serves as the default continuation. Slower (tens of simulator copies per decision)
-    but stronger.
-
-Neither driver draws random numbers from the simulator's generators, so labelling a state (e.g.
-`make_env(..., expert_labels=True)`) never changes the episode that follows.
-"""
+"""`RuleDemonstrator`: the IDM/MOBIL rule driver with a predictive time-to-collision check (see envs.demonstrator)."""
 
 from __future__ import annotations
 
-import copy
-import itertools
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from envs.demonstrator.params import SCENARIO_PARAMS, DriverParams
+from envs.demonstrator.prediction import VEHICLE_LENGTH, VEHICLE_WIDTH, EgoModel, extrapolate
+from envs.observation.geometry import wrap_to_pi
 from envs.scenarios import get_scenario
-
-LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = 0, 1, 2, 3, 4
-ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
-
-VEHICLE_LENGTH = 5.0  # [m] highway-env Vehicle.LENGTH
-VEHICLE_WIDTH = 2.0  # [m] highway-env Vehicle.WIDTH
-
-
-@dataclass(frozen=True)
-class DriverParams:
-    """Tunable parameters of the rule driver (units in brackets)."""
-
-    horizon: float = 4.0  # [s] safety-check rollout length
-    margin_long0: float = 1.5  # [m] longitudinal clearance required at t=0
-    margin_long_rate: float = 0.6  # [m/s] growth of the longitudinal margin with prediction time
-    margin_lat0: float = 0.3  # [m] lateral clearance required at t=0
-    margin_lat_rate: float = 0.1  # [m/s] growth of the lateral margin
-    idm_time_gap: float = 1.5  # [s] IDM desired time headway
-    idm_min_gap: float = 10.0  # [m] IDM jam distance (bumper to bumper + length, as highway-env)
-    idm_acc: float = 3.0  # [m/s2] IDM maximal acceleration
-    idm_dec: float = 5.0  # [m/s2] IDM comfortable deceleration
-    faster_threshold: float = 0.3  # [m/s2] IDM acceleration above which FASTER is proposed
-    slower_threshold: float = -1.0  # [m/s2] IDM acceleration below which SLOWER is proposed
-    mobil_gain: float = 0.4  # [m/s2] MOBIL minimal acceleration gain for a lane change
-    mobil_politeness: float = 0.1  # [] MOBIL politeness factor
-    max_braking_imposed: float = 2.5  # [m/s2] MOBIL safety criterion for the new follower
-    keep_right_bias: float = 0.2  # [m/s2] MOBIL bias toward the right lane (keep-right rule)
-    oncoming_horizon: float = 0.0  # [s] extra check horizon against oncoming traffic (two-way)
-    crossing_horizon: float = 0.0  # [s] extra check horizon against crossing traffic (junctions)
-    exit_lane_bias: float = 0.0  # [m/s2] MOBIL bias toward the exit lane (exit)
-    lateral: bool = True  # propose lane changes at all (off in the roundabout: stay in the entry lane)
-    sibling_lanes: bool = False  # also predict others on the other lanes of their segment (roundabout)
-    look_range: float = 120.0  # [m] vehicles farther than this are ignored
-    return_gap: float = 8.0  # [m] two-way: distance ahead of a passed vehicle before pulling back in
-    lane_change_time: float = 1.5  # [s] two-way: time to move back into our lane
-    oncoming_margin: float = 1.5  # [s] two-way: spare time before meeting oncoming traffic
-    forced_margin: float = 0.5  # [s] two-way: the same when staying behind is impossible
-    harbour_wait: float = 6.0  # [s] two-way: time a gap between passed vehicles must let us wait in it
-    commit_horizon: float = 2.0  # [s] two-way: while overtaking, oncoming traffic is checked this far only
-
-
-SCENARIO_PARAMS: dict[str, DriverParams] = {
-    "highway": DriverParams(),
-    "highway-dense": DriverParams(),
-    "emergency-brake": DriverParams(),
-    "merge": DriverParams(),
-    "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0, max_braking_imposed=5.0),
-    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5, margin_lat0=0.6),
-    "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5,
-                               sibling_lanes=True),
-    "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
-}
-
-
-def _wrap(angle: float | np.ndarray) -> Any:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
-
-def _extend_route(network: Any, route: list, lane_index: Any, length: float, pref_id: int | None = None) -> list:
-    """Append lanes after the end of `route` until it is `length` metres long from its start.
-
-    Where the network branches, the branch with the smallest heading change is taken (vehicles
-    keep to their road: the ring of a roundabout, the straight on at a junction). No randomness.
-    """
-    # Resolve unknown lane ids (None) to the current id where that lane exists (highway-env's
-    # position_heading_along_route only checks this on the first segment).
-    # `pref_id` replaces the current id on the segments after the current one (a hypothesis).
-    resolved = []
-    for k, (_from, _to, _id) in enumerate(route):
-        n_lanes = len(network.graph[_from][_to])
-        if _id is None or (k > 0 and pref_id is not None):
-            _id = lane_index[2] if (pref_id is None or k == 0) else pref_id
-        resolved.append((_from, _to, int(min(_id, n_lanes - 1))))
-    route = resolved
-    total = sum(network.get_lane(r).length for r in route)
-    for _ in range(6):
-        if total >= length:
-            break
-        _from, _to, _id = route[-1]
-        want = _id if pref_id is None else pref_id
-        nexts = network.graph.get(_to, {})
-        if not nexts:
-            break
-        end_heading = network.get_lane((_from, _to, _id)).heading_at(network.get_lane((_from, _to, _id)).length)
-        best = None
-        for nxt, lanes in nexts.items():
-            nid = min(want, len(lanes) - 1)
-            if nxt == _from and len(nexts) > 1:
-                continue
-            turn = abs(_wrap(lanes[nid].heading_at(0.0) - end_heading))
-            if best is None or turn < best[0]:
-                best = (turn, (_to, nxt, nid))
-        if best is None:
-            break
-        route.append(best[1])
-        total += network.get_lane(best[1]).length
-    return route
-
-
-class _EgoModel:
-    """A light copy of the ego MDPVehicle that is stepped alone on the (shared, read-only) road.
-
-    Deep-copying the ego would copy the whole road; only the mutable state is copied here.
-    """
-
-    def __init__(self, ego: Any):
-        self.v = copy.copy(ego)
-        self.v.position = np.array(ego.position, dtype=float)
-        self.v.route = list(ego.route) if ego.route else ego.route
-        self.v.action = dict(ego.action)
-        self.v.history = type(ego.history)(maxlen=1)
-        self.v.log = []
+from expertad.contract import Action
 
 
 class RuleDemonstrator:
-    """IDM/MOBIL rule driver with a predictive TTC safety check (see module docstring)."""
+    """IDM/MOBIL rule driver with a predictive TTC safety check (see the envs.demonstrator docstring)."""
 
     kind = "rule"
 
@@ -212,7 +71,7 @@ class RuleDemonstrator:
         lateral: list[tuple[float, int]] = []
         if self.scenario.lane_changes and p.lateral:
             to_exit = bool(p.exit_lane_bias) and self._lanes_to_exit(env) > 0
-            for action, delta in ((LANE_LEFT, -1), (LANE_RIGHT, +1)):
+            for action, delta in ((Action.LANE_LEFT, -1), (Action.LANE_RIGHT, +1)):
                 if action not in avail or ego.lane_index != ego.target_lane_index:
                     continue
                 if to_exit and delta < 0:
@@ -249,29 +108,29 @@ class RuleDemonstrator:
             # it where IDM has to follow a slower leader.
             cruise = len(ego.target_speeds) - 2
             if ego.speed_index > cruise or acc_here < p.slower_threshold:
-                longitudinal = [SLOWER, IDLE, FASTER]
+                longitudinal = [Action.SLOWER, Action.IDLE, Action.FASTER]
             elif ego.speed_index < cruise and acc_here > p.faster_threshold:
-                longitudinal = [FASTER, IDLE, SLOWER]
+                longitudinal = [Action.FASTER, Action.IDLE, Action.SLOWER]
             else:
-                longitudinal = [IDLE, SLOWER, FASTER]
+                longitudinal = [Action.IDLE, Action.SLOWER, Action.FASTER]
         elif acc_here > p.faster_threshold:
-            longitudinal = [FASTER, IDLE, SLOWER]
+            longitudinal = [Action.FASTER, Action.IDLE, Action.SLOWER]
         elif acc_here < p.slower_threshold:
-            longitudinal = [SLOWER, IDLE, FASTER]
+            longitudinal = [Action.SLOWER, Action.IDLE, Action.FASTER]
         else:
-            longitudinal = [IDLE, SLOWER, FASTER]
-        order = [a for _, a in lateral] + longitudinal + ([LANE_RIGHT, LANE_LEFT] if p.lateral else [])
+            longitudinal = [Action.IDLE, Action.SLOWER, Action.FASTER]
+        order = [a for _, a in lateral] + longitudinal + ([Action.LANE_RIGHT, Action.LANE_LEFT] if p.lateral else [])
         self._committed = False
         if self.scenario.name == "two-way":
             if lane_idx[2] == 0 or ego.lane_index[2] == 0:
                 # In the oncoming lane: return to our lane as soon as the safety check allows; while
                 # the pass can still be completed, commit to it (only imminent oncoming conflicts count).
                 self._committed = self._overtake_feasible(env, forced=True)
-                order = [LANE_RIGHT, FASTER, IDLE] + order
+                order = [Action.LANE_RIGHT, Action.FASTER, Action.IDLE] + order
             elif not self._overtake_feasible(env, forced=ego.speed_index == 0 and acc_here < p.slower_threshold):
-                order = [a for a in order if a != LANE_LEFT]
+                order = [a for a in order if a != Action.LANE_LEFT]
             elif acc_here < p.faster_threshold:
-                order = [LANE_LEFT] + order
+                order = [Action.LANE_LEFT] + order
         seen: list[int] = []
         for a in order:
             if a in avail and a not in seen:
@@ -300,7 +159,7 @@ class RuleDemonstrator:
             if v is ego:
                 continue
             s_v, lat_v = own.local_coordinates(v.position)
-            if abs(_wrap(v.heading - ego.heading)) > np.pi / 2:
+            if abs(wrap_to_pi(v.heading - ego.heading)) > np.pi / 2:
                 if s_v > s_ego - VEHICLE_LENGTH:
                     oncoming.append((s_v, v.speed))
             elif abs(lat_v) < 2.0 and s_v > s_ego - VEHICLE_LENGTH:
@@ -363,14 +222,14 @@ class RuleDemonstrator:
                 continue
             if np.linalg.norm(v.position - ego.position) > self.params.look_range:
                 continue
-            out.append((v, self._extrapolate(road, v, times)))
+            out.append((v, extrapolate(road, v, times)))
             if self.params.sibling_lanes and getattr(v, "lane_index", None) is not None:
                 # Roundabout: a vehicle entering or driving on the ring may take either ring lane
                 # on the segments ahead (it swaps lanes to reach its exit): predict each choice.
                 n_max = max(len(lanes) for to in road.network.graph.values() for lanes in to.values())
                 for pref in range(n_max):
                     if pref != v.lane_index[2]:
-                        out.append((v, self._extrapolate(road, v, times, pref_id=pref)))
+                        out.append((v, extrapolate(road, v, times, pref_id=pref)))
         for obj in getattr(road, "objects", []):
             if np.linalg.norm(obj.position - ego.position) > self.params.look_range:
                 continue
@@ -378,49 +237,9 @@ class RuleDemonstrator:
             out.append((obj, still))
         return out
 
-    @staticmethod
-    def _extrapolate(road: Any, v: Any, times: np.ndarray, pref_id: int | None = None) -> np.ndarray:
-        acc = float(v.action.get("acceleration", 0.0)) if isinstance(getattr(v, "action", None), dict) else 0.0
-        acc = max(acc, -6.0) if acc < 0 else 0.0  # braking persists; acceleration is not assumed
-        speed = max(v.speed, 0.0)
-        t_stop = speed / -acc if acc < 0 else np.inf
-        tt = np.minimum(times, t_stop)
-        ds = speed * tt + 0.5 * acc * tt**2
-        lane_index = v.lane_index
-        try:
-            lane = road.network.get_lane(lane_index)
-            s0, lat0 = lane.local_coordinates(v.position)
-            route = list(getattr(v, "route", None) or [lane_index])
-            if route[0][:2] != lane_index[:2]:
-                route = [lane_index] + route
-            else:
-                route[0] = lane_index
-            route = _extend_route(road.network, route, lane_index, s0 + float(ds[-1]) + 1.0, pref_id=pref_id)
-            # Lateral offset decays toward the lane centre, as the lane-keeping controller does.
-            target = getattr(v, "target_lane_index", lane_index)
-            out = np.empty((len(times), 3))
-            for k, d in enumerate(ds):
-                lat = lat0 * math.exp(-times[k])
-                pos, head = road.network.position_heading_along_route(route, s0 + d, lat, lane_index)
-                out[k] = (pos[0], pos[1], head)
-            if target != lane_index and target is not None and target[:2] == lane_index[:2]:
-                # A lane change in progress: the vehicle moves over to the target lane in ~2 s.
-                tlane = road.network.get_lane(target)
-                s_t, lat_t = tlane.local_coordinates(v.position)
-                for k, d in enumerate(ds):
-                    w = min(times[k] / 2.0, 1.0)
-                    pa = tlane.position(s_t + d, lat_t * (1 - w))
-                    out[k, :2] = (1 - w) * out[k, :2] + w * pa
-            return out
-        except (KeyError, IndexError, ValueError):
-            h = v.heading
-            dirv = np.array([math.cos(h), math.sin(h)])
-            pos = v.position[None, :] + ds[:, None] * dirv[None, :]
-            return np.concatenate([pos, np.full((len(times), 1), h)], axis=1)
-
     def _rollout_ego(self, env: Any, plan: list[int], dt: float, frames_per_action: int) -> np.ndarray:
         """The ego's own dynamics for a sequence of meta-actions: [S, 4] (x, y, heading, speed)."""
-        model = _EgoModel(env.vehicle).v
+        model = EgoModel(env.vehicle).v
         names = env.action_type.actions
         road = env.road
         saved_rng = road.np_random
@@ -441,17 +260,17 @@ class RuleDemonstrator:
         """(time of first predicted conflict or inf, minimal clearance [m]) of one ego rollout."""
         p = self.params
         ego = env.vehicle
-        changes_lane = plan[0] in (LANE_LEFT, LANE_RIGHT) or ego.lane_index != ego.target_lane_index
+        changes_lane = plan[0] in (Action.LANE_LEFT, Action.LANE_RIGHT) or ego.lane_index != ego.target_lane_index
         first_conflict = math.inf
         min_clear = math.inf
         eh0 = ego.heading
         half_l, half_w = VEHICLE_LENGTH / 2, VEHICLE_WIDTH / 2
         for v, traj in others:
             dx0 = (v.position - ego.position) @ np.array([math.cos(eh0), math.sin(eh0)])
-            same_dir = abs(_wrap(v.heading - eh0)) < np.pi / 4
+            same_dir = abs(wrap_to_pi(v.heading - eh0)) < np.pi / 4
             if dx0 < 0 and same_dir and not changes_lane and getattr(v, "lane_index", None) == ego.lane_index:
                 continue  # the follower in our lane is responsible for its own gap (it runs IDM)
-            oncoming = abs(_wrap(v.heading - eh0)) > 3 * np.pi / 4
+            oncoming = abs(wrap_to_pi(v.heading - eh0)) > 3 * np.pi / 4
             rel = traj[:, :2] - ego_traj[:, :2]
             eh = ego_traj[:, 2]
             c, s = np.cos(eh), np.sin(eh)
@@ -488,13 +307,13 @@ class RuleDemonstrator:
         best = (-math.inf, -math.inf)
         # The candidate is safe if some continuation keeps it safe: hold, slow down, or (where
         # lane changes exist) move over one lane and hold, e.g. to complete an overtake.
-        plans = [[action] + [cont] * (n_actions - 1) for cont in (IDLE, SLOWER)]
+        plans = [[action] + [cont] * (n_actions - 1) for cont in (Action.IDLE, Action.SLOWER)]
         if self.scenario.lane_changes and self.params.lateral and n_actions > 1:
             # Swerving into the oncoming lane (two-way) is no escape.
-            sides = (LANE_RIGHT,) if self.scenario.name == "two-way" else (LANE_RIGHT, LANE_LEFT)
+            sides = (Action.LANE_RIGHT,) if self.scenario.name == "two-way" else (Action.LANE_RIGHT, Action.LANE_LEFT)
             for side in sides:
                 if side != action:
-                    plans.append([action, side] + [IDLE] * (n_actions - 2))
+                    plans.append([action, side] + [Action.IDLE] * (n_actions - 2))
         for plan in plans:
             traj = self._rollout_ego(env, plan, dt, fpa)
             res = self._clearance(env, traj, others, times, plan)
@@ -508,7 +327,7 @@ class RuleDemonstrator:
         env = env_unwrapped
         avail = list(env.action_type.get_available_actions())
         if env.vehicle is None or env.vehicle.crashed:
-            return IDLE if IDLE in avail else avail[0]
+            return Action.IDLE if Action.IDLE in avail else avail[0]
         fpa = int(env.config["simulation_frequency"] // env.config["policy_frequency"])
         dt = 1.0 / env.config["simulation_frequency"]
         proposals = self._proposals(env, avail)
@@ -530,70 +349,7 @@ class RuleDemonstrator:
         if horizon <= p.horizon:
             return True
         ego = env.vehicle
-        if p.oncoming_horizon and action not in (LANE_LEFT,) and ego.target_lane_index[2] != 0:
+        if p.oncoming_horizon and action not in (Action.LANE_LEFT,) and ego.target_lane_index[2] != 0:
             return True  # only pulling out into / staying in the oncoming lane needs the long check
         res = self._evaluate(env, action, {}, dt, fpa, horizon)
         return res[0] == math.inf
-
-
-class LookaheadDemonstrator:
-    """Privileged search over action sequences on deep copies of the simulator."""
-
-    kind = "lookahead"
-
-    def __init__(self, scenario_name: str, seed: int | None = None, depth: int = 2, rollout: int = 2):
-        self.scenario = get_scenario(scenario_name)
-        self.rule = RuleDemonstrator(scenario_name, seed=seed)
-        self.depth = depth
-        self.rollout = rollout
-        self.seed = seed
-
-    def reset(self) -> None:
-        self.rule.reset()
-
-    def _simulate(self, env: Any, plan: list[int]) -> tuple[float, bool]:
-        sim = copy.deepcopy(env)
-        sim.np_random = np.random.default_rng(0 if self.seed is None else self.seed)
-        sim.road.np_random = sim.np_random
-        total, gamma = 0.0, 1.0
-        # the planned actions (an unavailable one held as IDLE), then the rule driver for `rollout` steps
-        for step in range(len(plan) + self.rollout):
-            if step < len(plan):
-                a = plan[step] if plan[step] in sim.action_type.get_available_actions() else IDLE
-            else:
-                a = self.rule.act(sim)
-            sim.time += 1 / sim.config["policy_frequency"]
-            sim._simulate(a)
-            total += gamma * float(sim._reward(a))
-            gamma *= 0.9
-            if sim.vehicle.crashed:
-                return total, True
-        return total, False
-
-    def act(self, env_unwrapped: Any) -> int:
-        env = env_unwrapped
-        avail = list(env.action_type.get_available_actions())
-        if env.vehicle is None or env.vehicle.crashed:
-            return IDLE if IDLE in avail else avail[0]
-        default = self.rule.act(env)
-        best_key, best_action = None, default
-        for first in avail:
-            value = -math.inf
-            for rest in itertools.product([IDLE, SLOWER, FASTER], repeat=self.depth - 1):
-                total, crashed = self._simulate(env, [first, *rest])
-                score = total - (100.0 if crashed else 0.0)
-                value = max(value, score)
-            key = (value, first == default)
-            if best_key is None or key > best_key:
-                best_key, best_action = key, first
-        return best_action
-
-
-def make_demonstrator(scenario_name: str, kind: str = "rule", seed: int | None = None) -> RuleDemonstrator | LookaheadDemonstrator:
-    """The demonstrator for `scenario_name`; `kind` is "rule" (default) or "lookahead"."""
-    get_scenario(scenario_name)  # ValueError naming the valid scenarios
-    if kind == "rule":
-        return RuleDemonstrator(scenario_name, seed=seed)
-    if kind == "lookahead":
-        return LookaheadDemonstrator(scenario_name, seed=seed)
-    raise ValueError(f"unknown demonstrator kind {kind!r}; expected 'rule' or 'lookahead'")

@@ -1,7 +1,7 @@
 """The PPO objective for Expert-ADS fine-tuning: TorchRL's clipped PPO plus the MoE terms.
 
     L = L_clip + c_v L_value - c_H H[pi]                       (ClipPPOLoss, Schulman et al. 2017)
-        + alpha_4 * L_switch                                   (DESIGN.md: PPO objective, paper Eq. L_total)
+        + alpha_4 * L_switch                                   (paper Eq. L_total; docs/ppo.md)
         + beta(t) * KL(pi_BC || pi_theta)                      (optional anchor to the BC policy)
 
 `L_switch = N * sum_i f_i * P_i` (Switch Transformer load balancing; f_i the share of decisions
@@ -24,6 +24,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.objectives import ClipPPOLoss
+
+from expertad.functional import switch_loss
 
 __all__ = ["ExpertPPOLoss", "value_from_actor_output", "categorical_kl", "routing_statistics", "total_loss"]
 
@@ -101,9 +103,7 @@ class ExpertPPOLoss(ClipPPOLoss):
         super().__init__(actor_network, critic_network, **kwargs)
         if switch_coeff < 0 or kl_bc_coeff < 0:
             raise ValueError(f"switch_coeff={switch_coeff} and kl_bc_coeff={kl_bc_coeff} must be >= 0")
-        if switch_loss_fn is None:
-            from expertad.functional import switch_loss as switch_loss_fn
-        self.switch_loss_fn = switch_loss_fn
+        self.switch_loss_fn = switch_loss if switch_loss_fn is None else switch_loss_fn
         self.register_buffer("switch_coeff", torch.tensor(float(switch_coeff)))
         self.register_buffer("kl_bc_coeff", torch.tensor(float(kl_bc_coeff)))
         self.router_probs_key = router_probs_key

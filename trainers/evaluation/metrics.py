@@ -1,32 +1,25 @@
-"""Closed-loop driving metrics: pure functions over per-episode records.
+"""Closed-loop driving metrics: pure functions over per-episode records (definitions: docs/evaluation.md).
 
-Every definition follows DESIGN.md, "Metrics (one definition everywhere)":
-
-- collision rate: share of episodes that end in a crash.
-- success rate: share of episodes with no crash, still on the road at the end, that reach the
-  scenario's goal (arrival where the scenario has one, else the full episode duration).
+- collision rate (CR): share of episodes that end in a crash.
+- success rate (SR): share of episodes with no crash, still on the road at the end, that reach the
+  scenario's goal: the env's `arrived` fact for route goals ("arrival", "exit", "pass"), else the
+  full episode duration.
 - route completion (RC): furthest progress along the route where the scenario has a route end
-  (every goal kind but "duration": "arrival", "exit", "pass" — the env's `route_progress` fact), else
-  steps survived over the episode limit (1 when the env's `arrived` fact says the episode reached its
-  time limit without a crash); averaged.
+  (the env's `route_progress` fact; 1 once `arrived`), else steps survived over the episode limit
+  (1 when the env's `arrived` fact says the episode reached its time limit without a crash); averaged.
 - driving score (DS): per episode RC x 0.60^vehicle_collisions x 0.65^offroad_events, averaged
   (CARLA leaderboard penalties).
 - mean speed [m/s], mean return, share of steps with time-to-collision < 1.5 s, mean |jerk| [m/s^3].
 
 Per-episode quantities (speed, TTC share, |jerk|, return, DS, RC) are computed per episode and then
 averaged over episodes, so every episode weighs the same and the confidence interval is over
-episodes. Groups (skill groups, overall) pool their episodes.
-
-Confidence intervals (95 %): Wilson score interval for rates (it stays inside [0, 1] and behaves at
-0 % and 100 %), Student-t interval for means (t quantile computed here from the regularised
-incomplete beta function; no scipy), clipped to [0, 1] for DS, RC and the TTC share. A mean over
-one episode has no interval (None).
+episodes. Groups (skill groups, overall) pool their episodes. Intervals and tests: `stats`.
 
 Paired comparison of two policies on the shared seeds: episodes are matched on (scenario, seed);
 the per-pair differences (B - A) of DS and return get a mean with a Student-t interval and an exact
 two-sided sign test (ties dropped).
 
-No env or model code here: the records are filled by `trainers/evaluate.py`.
+No env or model code here: the records are filled by `trainers.evaluation.rollout`.
 """
 
 from __future__ import annotations
@@ -36,17 +29,17 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from expertad.config import EXPERT_NAMES
+from trainers.evaluation.stats import mean_interval, percentile, sign_test, wilson_interval
+
 # CARLA leaderboard infraction coefficients used by DS.
 VEHICLE_COLLISION_PENALTY = 0.60
 OFFROAD_PENALTY = 0.65
 # A step counts as a TTC violation below this time to collision [s].
 TTC_THRESHOLD_S = 1.5
-CONFIDENCE = 0.95
 
-RATE_METRICS = ("collision_rate", "success_rate")
 UNIT_METRICS = ("route_completion", "driving_score", "ttc_violation_rate")  # per-episode values in [0, 1]
 UNIT_BOUNDS = (0.0, 1.0)
-MEAN_METRICS = ("route_completion", "driving_score", "mean_speed", "mean_return", "ttc_violation_rate", "mean_abs_jerk")
 
 
 @dataclass
@@ -187,133 +180,6 @@ def time_to_collision(gap_m: float, ego_speed: float, lead_speed: float) -> floa
     return gap_m / closing if closing > 1e-6 else math.inf
 
 
-# ----------------------------------------------------------------------------- statistics
-
-
-def _betacf(a: float, b: float, x: float) -> float:
-    """Continued fraction of the incomplete beta function (modified Lentz)."""
-    tiny, eps = 1e-300, 1e-15
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 400):
-        m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c
-        c = c if abs(c) > tiny else tiny
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < eps:
-            break
-    return h
-
-
-def regularized_beta(x: float, a: float, b: float) -> float:
-    """I_x(a, b), the regularised incomplete beta function."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    log_front = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
-    if x < (a + 1.0) / (a + b + 2.0):
-        return math.exp(log_front) * _betacf(a, b, x) / a
-    return 1.0 - math.exp(log_front) * _betacf(b, a, 1.0 - x) / b
-
-
-def student_t_cdf(t: float, df: float) -> float:
-    tail = 0.5 * regularized_beta(df / (df + t * t), df / 2.0, 0.5)
-    return 1.0 - tail if t >= 0 else tail
-
-
-def student_t_quantile(p: float, df: float) -> float:
-    """Inverse of `student_t_cdf` by bisection (monotone; 200 halvings reach float precision)."""
-    if not 0.0 < p < 1.0:
-        raise ValueError(f"p must be in (0, 1), got {p}")
-    if p < 0.5:
-        return -student_t_quantile(1.0 - p, df)
-    lo, hi = 0.0, 1.0
-    while student_t_cdf(hi, df) < p:
-        hi *= 2.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if student_t_cdf(mid, df) < p:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
-
-
-def _normal_quantile(p: float) -> float:
-    # The t quantile tends to the normal one; df = 1e9 is the normal to float precision.
-    return student_t_quantile(p, 1e9)
-
-
-def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float] | None:
-    """Wilson score interval for a binomial proportion; None for n = 0."""
-    if n <= 0:
-        return None
-    z = _normal_quantile(0.5 + confidence / 2.0)
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
-def mean_interval(
-    values: Sequence[float],
-    confidence: float = CONFIDENCE,
-    bounds: tuple[float, float] | None = None,
-) -> tuple[float, tuple[float, float] | None]:
-    """Mean and its Student-t interval (None when fewer than two values), clipped to `bounds`
-    for quantities that cannot leave them (DS, RC and shares live in [0, 1])."""
-    n = len(values)
-    if n == 0:
-        return math.nan, None
-    mean = sum(values) / n
-    if n < 2:
-        return mean, None
-    var = sum((x - mean) ** 2 for x in values) / (n - 1)
-    half = student_t_quantile(0.5 + confidence / 2.0, n - 1) * math.sqrt(var / n)
-    lo, hi = mean - half, mean + half
-    if bounds is not None:
-        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
-    return mean, (lo, hi)
-
-
-def sign_test(differences: Sequence[float]) -> dict[str, Any]:
-    """Exact two-sided sign test on paired differences; zero differences (ties) are dropped."""
-    wins = sum(1 for d in differences if d > 0)
-    losses = sum(1 for d in differences if d < 0)
-    n = wins + losses
-    if n == 0:
-        p_value = 1.0
-    else:
-        k = min(wins, losses)
-        tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
-        p_value = min(1.0, 2.0 * tail)
-    return {"wins": wins, "losses": losses, "ties": len(differences) - n, "p_value": p_value}
-
-
-def percentile(values: Sequence[float], q: float) -> float:
-    """Linear-interpolated percentile, q in [0, 100]."""
-    if not values:
-        return math.nan
-    ordered = sorted(values)
-    pos = (len(ordered) - 1) * q / 100.0
-    lo, hi = math.floor(pos), math.ceil(pos)
-    return ordered[lo] + (ordered[hi] - ordered[lo]) * (pos - lo)
-
-
 # ----------------------------------------------------------------------------- aggregation
 
 
@@ -322,7 +188,7 @@ def _ci(interval: tuple[float, float] | None) -> list[float] | None:
 
 
 def summarize(episodes: Sequence[EpisodeRecord], expert_names: Sequence[str] | None = None) -> dict[str, Any]:
-    """All DESIGN.md metrics over a set of episodes, each with its 95 % interval (`<name>_ci`)."""
+    """All the metrics over a set of episodes, each with its 95 % interval (`<name>_ci`)."""
     if not episodes:
         raise ValueError("summarize needs at least one episode")
     n = len(episodes)
@@ -405,3 +271,10 @@ def paired_comparison(a: Sequence[EpisodeRecord], b: Sequence[EpisodeRecord]) ->
     crash_b = sum(1 for _, y in pairs if y.crashed)
     out["crashes"] = {"a": crash_a, "b": crash_b}
     return out
+
+
+def expert_names_for(n_experts: int) -> list[str]:
+    """Router-output order names of `n_experts` experts (expertad.config.EXPERT_NAMES when they match)."""
+    if n_experts == len(EXPERT_NAMES):
+        return list(EXPERT_NAMES)
+    return [f"expert_{i}" for i in range(n_experts)]

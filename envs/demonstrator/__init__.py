@@ -1,0 +1,54 @@
+"""Demonstrator drivers that label states with one of the 5 meta-actions.
+
+`make_demonstrator(scenario_name, kind="rule"|"lookahead", seed=None)` returns an object with
+`reset()` and `act(env_unwrapped) -> int`, an index into 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT,
+3 FASTER, 4 SLOWER that is always in `env_unwrapped.action_type.get_available_actions()`.
+
+RuleDemonstrator (default, "rule")
+    An IDM/MOBIL-style driver. IDM (Treiber et al. 2000) proposes the longitudinal meta-action
+    from the gap and closing speed to the leader of the lane; MOBIL (Kesting et al. 2007) proposes
+    lane changes when the IDM acceleration gained in a side lane exceeds a threshold and the new
+    follower would not have to brake harder than `max_braking_imposed`. Every candidate then goes
+    through a time-to-collision safety check: the ego's own controller (the MDPVehicle dynamics,
+    which the driver knows) is rolled out for a few seconds for the candidate followed by a
+    fallback (hold, or slow down), the other vehicles are extrapolated along their lanes/routes
+    with their current speed and acceleration, and a candidate is only taken if the predicted
+    longitudinal and lateral clearances stay above time-growing margins. When no candidate is safe,
+    the one whose first predicted conflict is latest (then with the largest clearance) is taken.
+    Scenario rules on top: keep right on highways; overtake in `two-way` only when the oncoming
+    lane is clear for the whole manoeuvre (a long horizon against oncoming traffic); move right
+    toward the exit lane in `exit`; give way (gap acceptance over a longer horizon) at the
+    intersection and in the roundabout, where vehicles cross at any heading.
+
+LookaheadDemonstrator ("lookahead", privileged)
+    Exhaustive search over short action sequences on deep copies of the simulator (the other
+    vehicles react as they really will), scoring crash-free return; the rule driver's choice breaks
+    ties and serves as the default continuation. Slower (tens of simulator copies per decision)
+    but stronger.
+
+Modules: `params` (DriverParams, SCENARIO_PARAMS), `prediction` (the other vehicles' and the ego's predicted
+motion), `rule` (RuleDemonstrator), `lookahead` (LookaheadDemonstrator).
+
+Neither driver draws random numbers from the simulator's generators, so labelling a state (e.g.
+`make_env(..., expert_labels=True)`) never changes the episode that follows.
+"""
+
+from __future__ import annotations
+
+from envs.demonstrator.lookahead import LookaheadDemonstrator
+from envs.demonstrator.params import SCENARIO_PARAMS, DriverParams
+from envs.demonstrator.rule import RuleDemonstrator
+from envs.scenarios import get_scenario
+from expertad.errors import InputError
+
+__all__ = ["make_demonstrator", "RuleDemonstrator", "LookaheadDemonstrator", "DriverParams", "SCENARIO_PARAMS"]
+
+
+def make_demonstrator(scenario_name: str, kind: str = "rule", seed: int | None = None) -> RuleDemonstrator | LookaheadDemonstrator:
+    """The demonstrator for `scenario_name`; `kind` is "rule" (default) or "lookahead"."""
+    get_scenario(scenario_name)  # InputError naming the valid scenarios
+    if kind == "rule":
+        return RuleDemonstrator(scenario_name, seed=seed)
+    if kind == "lookahead":
+        return LookaheadDemonstrator(scenario_name, seed=seed)
+    raise InputError(f"unknown demonstrator kind {kind!r}; expected 'rule' or 'lookahead'")

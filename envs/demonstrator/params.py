@@ -1,0 +1,51 @@
+"""Tunable parameters of the rule driver, and their values per scenario."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """Tunable parameters of the rule driver (units in brackets)."""
+
+    horizon: float = 4.0  # [s] safety-check rollout length
+    margin_long0: float = 1.5  # [m] longitudinal clearance required at t=0
+    margin_long_rate: float = 0.6  # [m/s] growth of the longitudinal margin with prediction time
+    margin_lat0: float = 0.3  # [m] lateral clearance required at t=0
+    margin_lat_rate: float = 0.1  # [m/s] growth of the lateral margin
+    idm_time_gap: float = 1.5  # [s] IDM desired time headway
+    idm_min_gap: float = 10.0  # [m] IDM jam distance (bumper to bumper + length, as highway-env)
+    idm_acc: float = 3.0  # [m/s2] IDM maximal acceleration
+    idm_dec: float = 5.0  # [m/s2] IDM comfortable deceleration
+    faster_threshold: float = 0.3  # [m/s2] IDM acceleration above which FASTER is proposed
+    slower_threshold: float = -1.0  # [m/s2] IDM acceleration below which SLOWER is proposed
+    mobil_gain: float = 0.4  # [m/s2] MOBIL minimal acceleration gain for a lane change
+    mobil_politeness: float = 0.1  # [] MOBIL politeness factor
+    max_braking_imposed: float = 2.5  # [m/s2] MOBIL safety criterion for the new follower
+    keep_right_bias: float = 0.2  # [m/s2] MOBIL bias toward the right lane (keep-right rule)
+    oncoming_horizon: float = 0.0  # [s] extra check horizon against oncoming traffic (two-way)
+    crossing_horizon: float = 0.0  # [s] extra check horizon against crossing traffic (junctions)
+    exit_lane_bias: float = 0.0  # [m/s2] MOBIL bias toward the exit lane (exit)
+    lateral: bool = True  # propose lane changes at all (off in the roundabout: stay in the entry lane)
+    sibling_lanes: bool = False  # also predict others on the other lanes of their segment (roundabout)
+    look_range: float = 120.0  # [m] vehicles farther than this are ignored
+    return_gap: float = 8.0  # [m] two-way: distance ahead of a passed vehicle before pulling back in
+    lane_change_time: float = 1.5  # [s] two-way: time to move back into our lane
+    oncoming_margin: float = 1.5  # [s] two-way: spare time before meeting oncoming traffic
+    forced_margin: float = 0.5  # [s] two-way: the same when staying behind is impossible
+    harbour_wait: float = 6.0  # [s] two-way: time a gap between passed vehicles must let us wait in it
+    commit_horizon: float = 2.0  # [s] two-way: while overtaking, oncoming traffic is checked this far only
+
+
+SCENARIO_PARAMS: dict[str, DriverParams] = {
+    "highway": DriverParams(),
+    "highway-dense": DriverParams(),
+    "emergency-brake": DriverParams(),
+    "merge": DriverParams(),
+    "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0, max_braking_imposed=5.0),
+    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5, margin_lat0=0.6),
+    "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5,
+                               sibling_lanes=True),
+    "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
+}

@@ -1,0 +1,104 @@
+"""Direct access to the highway-env simulator behind a `make_env` env.
+
+What the closed-loop evaluation needs that the TorchRL interface does not give: a scenario's
+effective highway-env config (to check override values), the highway-env env inside the wrappers,
+headless RGB rendering, the gap to the vehicle ahead (for time to collision), ego-frame points in
+world coordinates and world points in the viewer's pixels. Everything here reads (or, for
+rendering, configures) highway-env internals, so it lives in `envs` next to `make_env`, not in the
+evaluation code that calls it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+from highway_env.envs.common.graphics import EnvViewer  # importing highway_env registers its env ids
+
+from envs.scenarios import Scenario
+
+__all__ = [
+    "scenario_defaults",
+    "unwrapped_env",
+    "enable_headless_rendering",
+    "lead_gap",
+    "ego_frame_to_world",
+    "route_pixels",
+]
+
+
+def scenario_defaults(scenario: Scenario) -> dict[str, Any]:
+    """The highway-env config a scenario runs with before overrides: its env class's
+    `default_config()` updated with the registry's config (top-level keys)."""
+    creator = gym.envs.registration.load_env_creator(gym.spec(scenario.env_id).entry_point)
+    return {**creator.default_config(), **scenario.full_config()}
+
+
+def unwrapped_env(env) -> Any:
+    """The highway-env env inside a TorchRL env (TransformedEnv -> GymEnv -> gymnasium wrappers)."""
+    base = env
+    while hasattr(base, "base_env"):
+        base = base.base_env
+    gym_env = getattr(base, "_env", base)
+    return gym_env.unwrapped
+
+
+def enable_headless_rendering(uw) -> None:
+    """Make `uw.render()` return RGB frames without a display.
+
+    highway-env picks offscreen rendering at construction (render_mode None -> offscreen) and
+    render() only reads render_mode, so switching it afterwards is enough; but its viewer turns
+    drawing off altogether under SDL_VIDEODRIVER=dummy (black frames), so the viewer is built here
+    and drawing switched back on: it draws into an off-screen pygame Surface, no display needed.
+    """
+    uw.render_mode = "rgb_array"
+    if uw.viewer is None:
+        uw.viewer = EnvViewer(uw)
+    uw.viewer.enabled = True
+
+
+def lead_gap(uw) -> tuple[float, float, float] | None:
+    """(gap [m] bumper to bumper, ego speed, lead speed [m/s]) to the vehicle ahead in the ego's lane.
+
+    Speeds are along the ego's lane (oncoming traffic counts negative); None when the ego has no
+    lane or nothing is ahead of it.
+    """
+    ego = uw.vehicle
+    if ego is None or not ego.lane_index:
+        return None
+    front, _ = uw.road.neighbour_vehicles(ego, ego.lane_index)
+    if front is None:
+        return None
+    gap = ego.lane_distance_to(front) - (ego.LENGTH + front.LENGTH) / 2.0
+    lane = uw.road.network.get_lane(ego.lane_index)
+    heading = lane.heading_at(lane.local_coordinates(ego.position)[0])
+    direction = (math.cos(heading), math.sin(heading))
+
+    def along(v) -> float:
+        return float(v.velocity[0] * direction[0] + v.velocity[1] * direction[1])
+
+    return float(gap), along(ego), along(front)
+
+
+def ego_frame_to_world(points, ego_world) -> list[tuple[float, float]]:
+    """Ego-frame points (x forward, y left) [m] -> highway-env world (x, y) [m].
+
+    highway-env's world y grows to the right of a vehicle heading along +x (down on screen),
+    so the ego's left is (sin h, -cos h).
+    """
+    x0, y0, h = (float(v) for v in ego_world)
+    c, s = math.cos(h), math.sin(h)
+    return [(x0 + c * px + s * py, y0 + s * px - c * py) for px, py in points]
+
+
+def route_pixels(uw, points_world: Sequence[tuple[float, float]]) -> list[tuple[int, int]]:
+    """Pixels, in the last rendered frame, of the ego's position followed by `points_world` ([] when
+    there is nothing to draw: no points, no ego, or no viewer)."""
+    surface = uw.viewer.sim_surface if getattr(uw, "viewer", None) is not None else None
+    if surface is None or not points_world or uw.vehicle is None:
+        return []
+    ego = uw.vehicle
+    pixels = [surface.pos2pix(float(ego.position[0]), float(ego.position[1]))]
+    return pixels + [surface.pos2pix(x, y) for x, y in points_world]

@@ -1,0 +1,1 @@
+"""What both trainers need around the training loop: CLI entry, logger, seeding, timing."""

@@ -1,0 +1,105 @@
+"""The BC training set: logged datasets (and DAgger parts) as one indexable set, split by episode."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from envs.collect import collect
+from envs.dataset import DatasetError, load_dataset, read_manifest
+from trainers.objectives.bc import BC_KEYS, TARGET_KEYS, bc_view
+
+__all__ = ["BCData", "ensure_default_dataset", "make_bc_data", "epoch_batches"]
+
+
+class BCData:
+    """Training data as a list of parts (the logged set, then one per DAgger round); indexable as one."""
+
+    def __init__(self, parts: Sequence[TensorDictBase] = ()):
+        self.parts: list[TensorDictBase] = []
+        for p in parts:
+            self.add(p)
+
+    def add(self, part: TensorDictBase) -> None:
+        missing = [k for k in BC_KEYS if k not in part.keys(True)]
+        if missing:
+            raise ValueError(f"training part lacks {missing}")
+        self.parts.append(part.select(*BC_KEYS))
+
+    def __len__(self) -> int:
+        return sum(p.batch_size[0] for p in self.parts)
+
+    def __getitem__(self, index: torch.Tensor) -> TensorDict:
+        if len(self.parts) == 1:
+            return self.parts[0][index]
+        offsets = torch.tensor([0] + [p.batch_size[0] for p in self.parts]).cumsum(0)
+        pieces, order = [], []
+        for i, part in enumerate(self.parts):
+            sel = (index >= offsets[i]) & (index < offsets[i + 1])
+            if sel.any():
+                pieces.append(part[index[sel] - offsets[i]])
+                order.append(sel.nonzero().squeeze(-1))
+        batch = torch.cat(pieces)
+        inverse = torch.empty_like(index)
+        inverse[torch.cat(order)] = torch.arange(index.numel())
+        return batch[inverse]
+
+
+def ensure_default_dataset(cfg) -> Path:
+    """The embedded default demo dataset (highway + merge, a few episodes), collected on first use."""
+    out = Path(cfg.data.default.out)
+    if (out / "manifest.json").is_file():
+        return out
+    d = cfg.data.default
+    print(f"[bc] no data.path given: collecting the default demo dataset into {out} "
+          f"({', '.join(d.scenarios)}, {d.episodes} episodes each)")
+    collect(list(d.scenarios), episodes=int(d.episodes), seed=int(d.seed), out=str(out), workers=int(d.workers))
+    return out
+
+
+def _data_paths(cfg) -> list[Path]:
+    path = cfg.data.path
+    if path is None:
+        return [ensure_default_dataset(cfg)]
+    if isinstance(path, str):
+        return [Path(path)]
+    return [Path(str(p)) for p in path]
+
+
+def make_bc_data(cfg, obs_shapes: Mapping) -> tuple[BCData, TensorDict, dict[str, Any]]:
+    """(train BCData, validation view, manifest) for cfg.data; DatasetError before heavy work.
+
+    `data.path` is one dataset folder or a list of them (each split by episode on its own, then joined).
+    """
+    paths = _data_paths(cfg)
+    manifests = [read_manifest(p) for p in paths]  # fast checks (folder, manifest, schema) before hashing
+    gamma = float(cfg.loss.gamma)
+    train, vals = BCData(), []
+    for path in paths:
+        loaded = load_dataset(path, expected_shapes=dict(obs_shapes), verify_checksums=bool(cfg.data.verify_checksums),
+                              val_fraction=float(cfg.data.val_fraction), seed=int(cfg.seed))
+        for key in TARGET_KEYS:
+            if key != "return_to_go" and key not in loaded.train.keys(True):
+                raise DatasetError(f"{path}: field {key!r} (BC target) is missing from the dataset")
+        if loaded.val.batch_size[0] == 0:
+            raise DatasetError(f"{path}: no validation episodes (the dataset holds {loaded.manifest['episodes']} "
+                               f"episode(s))")
+        train.add(bc_view(loaded.train, gamma))  # returns-to-go per dataset, before joining
+        vals.append(bc_view(loaded.val, gamma))
+        del loaded
+    manifest = manifests[0] if len(manifests) == 1 else {
+        "episodes": sum(m["episodes"] for m in manifests),
+        "transitions": sum(m["transitions"] for m in manifests),
+        "demonstrator": sorted({str(m.get("demonstrator")) for m in manifests}),
+        "paths": [str(p) for p in paths],
+    }
+    return train, torch.cat(vals) if len(vals) > 1 else vals[0], manifest
+
+
+def epoch_batches(n: int, batch_size: int, seed: int, epoch: int) -> list[torch.Tensor]:
+    """The batches of epoch `epoch`: a permutation drawn from a generator seeded by (seed, epoch)."""
+    g = torch.Generator().manual_seed(int(seed) * 1_000_003 + int(epoch))
+    return list(torch.randperm(n, generator=g).split(batch_size))

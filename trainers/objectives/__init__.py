@@ -1,0 +1,1 @@
+"""Training objectives: behaviour cloning (bc.py) and PPO with the MoE terms (ppo.py)."""

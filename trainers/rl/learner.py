@@ -1,0 +1,112 @@
+"""The learner's parts of a PPO run: parameter groups, collector, advantage, loss, optimiser."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any, Callable, Mapping, Sequence
+
+import torch
+from torch import nn
+from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
+from torchrl.envs import ExplorationType
+from torchrl.objectives.value import GAE
+
+from expertad.contract import OBS_KEYS
+from policies import core_of
+from trainers.objectives.ppo import ExpertPPOLoss, value_from_actor_output
+
+__all__ = ["EnvironmentFailure", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
+           "make_advantage", "make_loss", "make_optimizer"]
+
+
+class EnvironmentFailure(RuntimeError):
+    """An environment raised during a rollout; training stopped, the last checkpoint is intact."""
+
+
+def frozen_copy(actor: nn.Module) -> nn.Module:
+    """A frozen copy of the init policy for the KL anchor."""
+    anchor = copy.deepcopy(actor)
+    for p in anchor.parameters():
+        p.requires_grad_(False)
+    return anchor.eval()
+
+
+def split_parameters(actor: nn.Module, critic: nn.Module, obs_shapes: Mapping) -> tuple[list[nn.Parameter], list[nn.Parameter]]:
+    """(actor_params, critic_only_params) of a shared-trunk actor/critic.
+
+    Found by probing, not by names: critic-only parameters are those the value depends on and the
+    logits do not. Everything else (the trunk, the policy head, unused heads) belongs to the
+    actor, and is what the critic warm-up freezes.
+    """
+    core = core_of(actor)
+    gen = torch.Generator().manual_seed(0)
+    inputs = []
+    for key in OBS_KEYS:
+        shape = (2, *obs_shapes[key])
+        if key == "action_mask":
+            inputs.append(torch.ones(shape, dtype=torch.bool))
+        else:
+            inputs.append(torch.rand(shape, generator=gen))
+    params = [p for p in core.parameters() if p.requires_grad]
+    outputs = dict(zip(core.out_keys, core(*inputs)))
+    logit_grads = torch.autograd.grad(outputs["logits"].sum(), params, allow_unused=True, retain_graph=True)
+    value_grads = torch.autograd.grad(outputs["state_value"].sum(), params, allow_unused=True)
+    critic_only = [p for p, gl, gv in zip(params, logit_grads, value_grads) if gl is None and gv is not None]
+    ids = {id(p) for p in critic_only}
+    actor_params = [p for p in params if id(p) not in ids]
+    extra = [p for p in critic.parameters() if id(p) not in ids and all(p is not q for q in params)]
+    critic_only += extra
+    if not critic_only:
+        raise ValueError("could not find critic-only parameters (a value head) in the model")
+    return actor_params, critic_only
+
+
+def set_requires_grad(params: Sequence[nn.Parameter], flag: bool) -> None:
+    for p in params:
+        p.requires_grad_(flag)
+
+
+def make_collector(cfg, env_fns: Sequence[Callable[[], Any]], actor, total_frames: int):
+    """`Collector` in-process (1 worker, sync), `MultiSyncCollector` (>1 workers, sync) or
+    `MultiAsyncCollector` (async: workers keep collecting while the trainer updates)."""
+    fpb = int(cfg.collector.frames_per_batch)
+    common = dict(
+        frames_per_batch=fpb,
+        total_frames=total_frames,
+        max_frames_per_traj=int(cfg.collector.max_frames_per_traj),
+        exploration_type=ExplorationType.RANDOM,
+        reset_at_each_iter=bool(cfg.collector.reset_at_each_iter),
+    )
+    if not cfg.collector.asynchronous and len(env_fns) == 1:
+        return Collector(env_fns[0], actor, **common)
+    cls = MultiAsyncCollector if cfg.collector.asynchronous else MultiSyncCollector
+    return cls(list(env_fns), actor, num_threads=1, num_sub_threads=1, **common)
+
+
+def make_advantage(cfg, critic):
+    return GAE(gamma=float(cfg.loss.gamma), lmbda=float(cfg.loss.gae_lambda), value_network=critic,
+               average_gae=False, shifted=False, deactivate_vmap=True)  # the model is not vmap-able
+
+
+def make_loss(cfg, actor):
+    return ExpertPPOLoss(
+        actor,
+        value_from_actor_output(),  # the actor's model writes state_value in the same pass
+        clip_epsilon=float(cfg.loss.clip_epsilon),
+        entropy_coeff=float(cfg.loss.entropy_coeff),
+        critic_coeff=float(cfg.loss.critic_coeff),
+        loss_critic_type=str(cfg.loss.loss_critic_type),
+        normalize_advantage=bool(cfg.loss.normalize_advantage),
+        switch_coeff=float(cfg.loss.switch_coeff),
+        kl_bc_coeff=float(cfg.loss.kl_bc_coeff),
+    )
+
+
+def make_optimizer(cfg, actor_params, critic_params) -> torch.optim.Optimizer:
+    """Adam with two groups, "actor" (trunk + policy head) and "critic" (value head), each with its
+    own base LR (stored as `base_lr`, scaled by the warm-up / ramp / anneal schedule)."""
+    groups = [
+        {"params": list(actor_params), "lr": float(cfg.optim.actor_lr), "base_lr": float(cfg.optim.actor_lr), "name": "actor"},
+        {"params": list(critic_params), "lr": float(cfg.optim.critic_lr), "base_lr": float(cfg.optim.critic_lr), "name": "critic"},
+    ]
+    return torch.optim.Adam(groups, eps=float(cfg.optim.eps), weight_decay=float(cfg.optim.weight_decay))

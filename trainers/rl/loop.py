@@ -1,0 +1,330 @@
+"""The PPO fine-tuning loop of `python trainers/ppo_finetune.py` (see that script for the design).
+
+    summary = train_ppo(cfg)                       # cfg: the composed configs/ppo_finetune.yaml
+
+A library function so that the entry point, the tests and `expertad-bench throughput` run the same
+loop; the config schema is trainers/config/schema.py (PPOConfig).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from expertad.contract import OBS_KEYS
+from policies import core_of, load_policy, make_actor_critic, model_of, save_policy
+from policies.checkpoint import get_rng_state, load_checkpoint, set_rng_state
+from trainers.common.logging import close_logger, make_logger
+from trainers.config import plain_config, validate_config
+from trainers.evaluation.runner import PolicySpec, evaluate_policies
+from trainers.objectives.ppo import total_loss
+from trainers.rl.diagnostics import episode_stats
+from trainers.rl.envs import env_overrides, make_env_fns, make_probe_env_fn, scenario_list
+from trainers.rl.learner import (
+    EnvironmentFailure,
+    frozen_copy,
+    make_advantage,
+    make_collector,
+    make_loss,
+    make_optimizer,
+    set_requires_grad,
+    split_parameters,
+)
+from trainers.rl.schedules import actor_lr_scale, anneal_scale, kl_bc_coeff_at
+
+
+def log(msg: str) -> None:
+    tqdm.write(f"[ppo] {msg}", file=sys.stderr)
+
+
+def _resolve_model_source(cfg) -> tuple[Path | None, dict | None, dict | None, dict]:
+    """(checkpoint to load the policy from, its tensors, its meta, the model config to validate):
+    last.pt when resuming, else `init`, else the config's `model` (from scratch). Each file is read once."""
+    last = Path(cfg.run_dir) / "checkpoints" / "last.pt"
+    if cfg.resume and last.exists():
+        tensors, meta = load_checkpoint(last, kind="ppo")
+        return last, tensors, meta, meta["model_cfg"]
+    if cfg.init:
+        tensors, meta = load_checkpoint(cfg.init)
+        return Path(cfg.init), tensors, meta, meta["model_cfg"]
+    return None, None, None, plain_config(cfg.model)
+
+
+def evaluate_checkpoint(path: Path, label: str, cfg) -> dict[str, Any]:
+    """Closed-loop metrics (trainers/evaluation, definitions in docs/evaluation.md) on held-out seeds."""
+    scenarios = cfg.logger.eval_scenarios or scenario_list(cfg)
+    scenarios = [scenarios] if isinstance(scenarios, str) else list(scenarios)
+    overrides = env_overrides(cfg)
+    results = evaluate_policies(
+        [PolicySpec(label, "checkpoint", str(path))], scenarios, int(cfg.logger.eval_episodes),
+        int(cfg.logger.eval_seed), overrides, deterministic=True, workers=1, progress=False,
+    )
+    return results["policies"][label]["overall"]
+
+
+def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dict[str, Any]:
+    """Run (or resume) a fine-tune; returns a summary dict. `env_factory(scenario, seed=...,
+    collision_penalty=..., overrides=...)` replaces envs.make.env_factory (tests)."""
+    # ---------------------------------------------------------------- config, before any env
+    source, source_tensors, source_meta, model_cfg = _resolve_model_source(cfg)
+    validate_config(cfg, "ppo", model_cfg)
+    run_dir = Path(cfg.run_dir)
+    ckpt_dir = run_dir / "checkpoints"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    resuming = source is not None and source.name == "last.pt" and source.parent == ckpt_dir
+    torch.manual_seed(int(cfg.seed))
+    config_dict = plain_config(cfg)
+
+    # ---------------------------------------------------------------- policy
+    env_fns = make_env_fns(cfg, env_factory)
+    probe_env = make_probe_env_fn(cfg, env_factory)()  # one env's specs for the policy; closed before the workers start
+    try:
+        if source is not None:
+            actor, critic, _ = load_policy(source, probe_env)
+        else:
+            actor, critic = make_actor_critic(probe_env, model_cfg)
+        anchor = None
+        if float(cfg.loss.kl_bc_coeff) > 0:
+            if cfg.init:
+                anchor = frozen_copy(load_policy(cfg.init, probe_env)[0])
+                model_of(anchor).set_router_noise(False)
+            else:
+                log("loss.kl_bc_coeff > 0 but no init checkpoint: the KL-to-BC anchor is off")
+        obs_shapes = {k: tuple(probe_env.observation_spec[k].shape) for k in OBS_KEYS}
+    finally:
+        probe_env.close()
+    model = model_of(actor)
+    model.set_router_noise(False)  # deterministic routing in collection and update
+    value_trunk_grad = cfg.loss.get("value_trunk_grad")
+    if value_trunk_grad is None:  # auto: keep a fine-tuned policy's trunk out of the critic's reach
+        value_trunk_grad = not cfg.init  # (from the config, not the source: a resume keeps the setting)
+    model.set_value_trunk_grad(bool(value_trunk_grad))
+    actor.eval()
+    critic.eval()
+    if resuming:
+        log(f"resuming from {source}")
+    elif source is not None:
+        log(f"fine-tuning {source_meta['kind']} checkpoint {source} ({source_meta['model_kind']})")
+    else:
+        log("no init checkpoint: training from scratch (random initial policy)")
+
+    actor_params, critic_params = split_parameters(actor, critic, obs_shapes)
+    loss_module = make_loss(cfg, actor)
+    if anchor is None:
+        loss_module.kl_bc_coeff.fill_(0.0)
+    adv_module = make_advantage(cfg, critic)
+    optimizer = make_optimizer(cfg, actor_params, critic_params)
+
+    counters = {"frames": 0, "iterations": 0, "best_driving_score": None, "evals": 0}
+    if resuming:
+        optimizer.load_state_dict(source_tensors["optim"])
+        counters.update(source_meta["counters"])
+        set_rng_state(source_tensors["rng"])
+
+    def save_last(interrupted: bool = False) -> Path:
+        return save_policy(
+            ckpt_dir / "last.pt", actor, kind="ppo",
+            counters={**counters, "interrupted": interrupted},
+            config={**config_dict, "init": str(cfg.init) if cfg.init else None},
+            extra_tensors={"optim": optimizer.state_dict(), "rng": get_rng_state()},
+        )
+
+    def run_eval() -> dict[str, float]:
+        frames = counters["frames"]
+        cand = ckpt_dir / "eval" / f"frames_{frames:08d}.pt"
+        save_policy(cand, actor, kind="ppo", counters=dict(counters), config=config_dict)
+        t0 = time.perf_counter()
+        summary = evaluate_checkpoint(cand, f"ppo@{frames}", cfg)
+        counters["evals"] += 1
+        ds = float(summary["driving_score"])
+        out = {f"eval/{k}": float(summary[k]) for k in
+               ("driving_score", "mean_return", "collision_rate", "success_rate", "route_completion", "mean_speed")}
+        out["time/eval"] = time.perf_counter() - t0
+        best = counters["best_driving_score"]
+        if best is None or ds > best:
+            counters["best_driving_score"] = ds
+            os.replace(cand, ckpt_dir / "best.pt")
+            log(f"eval @ {frames} frames: DS {ds:.3f} (new best -> best.pt), return {out['eval/mean_return']:.2f}, "
+                f"collisions {out['eval/collision_rate']:.2f}")
+        else:
+            cand.unlink()
+            log(f"eval @ {frames} frames: DS {ds:.3f} (best {best:.3f}), return {out['eval/mean_return']:.2f}, "
+                f"collisions {out['eval/collision_rate']:.2f}")
+        return out
+
+    # ---------------------------------------------------------------- logger
+    logger = make_logger(cfg.logger, run_dir)
+
+    def log_metrics(metrics: dict[str, float]) -> None:
+        if logger is not None:
+            for name, value in metrics.items():
+                if value is not None and math.isfinite(value):
+                    logger.log_scalar(name, value, step=counters["frames"])
+
+    total_frames = int(cfg.train.total_frames)
+    remaining = total_frames - int(counters["frames"])
+    if remaining <= 0:
+        log(f"nothing to do: {counters['frames']} frames done >= train.total_frames={total_frames}")
+        return {"counters": counters, "interrupted": False}
+    eval_every = int(cfg.logger.eval_interval_frames)
+    if eval_every and counters["frames"] == 0 and counters["evals"] == 0 and cfg.logger.get("eval_at_start", True):
+        log_metrics(run_eval())  # the initial (BC) policy is the first best.pt candidate
+
+    # ---------------------------------------------------------------- collector
+    reseed = bool(cfg.collector.reset_at_each_iter) and not cfg.collector.asynchronous
+    collector = make_collector(cfg, env_fns, actor, remaining)
+    if reseed:
+        collector.set_seed(int(cfg.seed) + 7919 * int(counters["iterations"]))
+    warmup = int(cfg.train.warmup_frames)
+    pbar = tqdm(total=total_frames, initial=int(counters["frames"]), unit="f", desc="ppo",
+                disable=not cfg.logger.progress_bar, file=sys.stderr, dynamic_ncols=True)
+    interrupted = False
+    last_ckpt_frames = int(counters["frames"])
+    t_start = time.perf_counter()
+    frames_at_start = int(counters["frames"])
+    metrics: dict[str, float] = {}
+    t_first, frames_first = None, 0
+    try:
+        iterator = iter(collector)
+        while counters["frames"] < total_frames:
+            t_iter = time.perf_counter()
+            try:
+                data = next(iterator)
+            except StopIteration:
+                break
+            except KeyboardInterrupt:
+                raise
+            except Exception as err:  # an env (or worker) died mid-rollout
+                last = ckpt_dir / "last.pt"
+                kept = f"last checkpoint left intact: {last}" if last.exists() else "no checkpoint written yet"
+                raise EnvironmentFailure(
+                    f"environment failed during a rollout after {counters['frames']} training frames "
+                    f"(scenarios {scenario_list(cfg)}): {type(err).__name__}: {err}; training stopped, {kept}"
+                ) from err
+            t_collected = time.perf_counter()
+            frames_before = int(counters["frames"])
+            n_frames = data.numel()
+            if t_first is None:  # steady-state rate: from the first batch's arrival on
+                t_first, frames_first = t_collected, frames_before + n_frames
+
+            # ---- schedules (functions of the frame counter: resume follows the same curve)
+            in_warmup = frames_before < warmup
+            set_requires_grad(actor_params, not in_warmup)
+            a_scale = actor_lr_scale(frames_before, warmup, int(cfg.train.actor_ramp_frames))
+            g_scale = anneal_scale(frames_before, total_frames, bool(cfg.optim.anneal_lr))
+            for group in optimizer.param_groups:
+                group["lr"] = group["base_lr"] * g_scale * (a_scale if group["name"] == "actor" else 1.0)
+            if anchor is not None:
+                loss_module.kl_bc_coeff.fill_(kl_bc_coeff_at(frames_before, float(cfg.loss.kl_bc_coeff), warmup,
+                                                             int(cfg.loss.kl_bc_decay_frames)))
+
+            # ---- advantages, BC logits
+            # The collected `state_value` has no "next" twin, which GAE's single stacked call needs:
+            # drop it, GAE recomputes value and next value with the current critic.
+            data = data.exclude("state_value")
+            with torch.no_grad():
+                adv_module(data)
+                if anchor is not None:
+                    core = core_of(anchor)
+                    logits = core(*[data.get(k) for k in OBS_KEYS])[core.out_keys.index("logits")]
+                    data.set("bc_logits", logits)
+            metrics = episode_stats(data)
+            if "expert_mask" in data.keys():
+                load = data.get("expert_mask").reshape(-1, data.get("expert_mask").shape[-1]).float().mean(0)
+                for i, value in enumerate(load.tolist()):
+                    metrics[f"train/expert_load_{i}"] = value
+                metrics["train/routing_entropy"] = float(data.get("routing_entropy").float().mean())
+
+            # ---- PPO epochs
+            sums: dict[str, float] = {}
+            count = 0
+            flat = data.reshape(-1)
+            mbs = int(cfg.optim.mini_batch_size)
+            for epoch in range(int(cfg.optim.num_epochs)):
+                if epoch and cfg.loss.recompute_advantage:
+                    data = data.exclude("state_value", "advantage", "value_target")
+                    with torch.no_grad():
+                        adv_module(data)
+                    flat = data.reshape(-1)
+                for idx in torch.randperm(n_frames).split(mbs):
+                    out = loss_module(flat[idx])
+                    loss = total_loss(out)
+                    optimizer.zero_grad(set_to_none=True)
+                    if loss.requires_grad:
+                        loss.backward()
+                        # actor and critic groups clipped separately: the critic's large early errors
+                        # must not scale the policy's step down to nothing (or up, through the trunk)
+                        for group in optimizer.param_groups:
+                            params = [p for p in group["params"] if p.requires_grad and p.grad is not None]
+                            if params:
+                                norm = float(torch.nn.utils.clip_grad_norm_(params, float(cfg.optim.max_grad_norm)))
+                                key = f"grad_norm_{group['name']}"
+                                sums[key] = sums.get(key, 0.0) + norm
+                        optimizer.step()
+                    for key in ("loss_objective", "loss_critic", "loss_entropy", "loss_switch", "loss_kl_bc",
+                                "kl_approx", "clip_fraction", "entropy", "explained_variance", "switch_loss",
+                                "kl_bc", "ESS"):
+                        if key in out.keys():
+                            sums[key] = sums.get(key, 0.0) + float(out[key].detach())
+                    count += 1
+            collector.update_policy_weights_()
+            t_updated = time.perf_counter()
+
+            counters["frames"] = frames_before + n_frames
+            counters["iterations"] += 1
+            if reseed:
+                collector.set_seed(int(cfg.seed) + 7919 * int(counters["iterations"]))
+            names = {"kl_approx": "approx_kl"}
+            for key, value in sums.items():
+                metrics[f"train/{names.get(key, key)}"] = value / max(count, 1)
+            metrics["train/loss_total"] = sum(metrics.get(f"train/{k}", 0.0) for k in
+                                              ("loss_objective", "loss_critic", "loss_entropy", "loss_switch",
+                                               "loss_kl_bc"))
+            metrics["train/actor_lr"] = optimizer.param_groups[0]["lr"]
+            metrics["train/critic_lr"] = optimizer.param_groups[1]["lr"]
+            metrics["train/kl_bc_coeff"] = float(loss_module.kl_bc_coeff)
+            metrics["train/warmup"] = float(in_warmup)
+            metrics["time/collect"] = t_collected - t_iter
+            metrics["time/update"] = t_updated - t_collected
+            metrics["time/fps"] = n_frames / max(t_updated - t_iter, 1e-9)
+            metrics["time/fps_total"] = (counters["frames"] - frames_at_start) / max(t_updated - t_start, 1e-9)
+            if counters["frames"] > frames_first:
+                metrics["time/fps_steady"] = (counters["frames"] - frames_first) / max(t_updated - t_first, 1e-9)
+
+            crossed_eval = eval_every and (counters["frames"] // eval_every > frames_before // eval_every
+                                           or counters["frames"] >= total_frames)
+            if crossed_eval:
+                metrics.update(run_eval())
+            log_metrics(metrics)
+            if counters["frames"] - last_ckpt_frames >= int(cfg.checkpoint.interval_frames) or \
+                    counters["frames"] >= total_frames:
+                save_last()
+                last_ckpt_frames = counters["frames"]
+            pbar.update(n_frames)
+            postfix = {"R": metrics.get("train/episode_reward"), "coll": metrics.get("train/collision_rate"),
+                       "kl": metrics.get("train/approx_kl"), "clip": metrics.get("train/clip_fraction"),
+                       "ev": metrics.get("train/explained_variance"), "fps": metrics["time/fps"]}
+            pbar.set_postfix({k: f"{v:.3g}" for k, v in postfix.items() if v is not None}, refresh=False)
+    except KeyboardInterrupt:
+        interrupted = True
+        path = save_last(interrupted=True)
+        log(f"interrupted: final checkpoint {path} at {counters['frames']} frames")
+    finally:
+        pbar.close()
+        try:
+            collector.shutdown()
+        except Exception as err:  # pragma: no cover - best effort after a failure
+            log(f"collector shutdown: {type(err).__name__}: {err}")
+        close_logger(logger)
+    if not interrupted and counters["frames"] > last_ckpt_frames:
+        save_last()
+    return {"counters": dict(counters), "interrupted": interrupted, "last_metrics": metrics,
+            "checkpoint": str(ckpt_dir / "last.pt")}
