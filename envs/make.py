@@ -45,6 +45,7 @@ from envs.observation import (
     ObservationConfig,
 )
 from envs.scenarios import Scenario, get_scenario
+from envs.simulator import restore_vehicle_class_defaults
 from envs.transforms import make_transforms
 from expertad.contract import ACTION_NAMES, NUM_ACTIONS, Action
 from expertad.errors import InputError
@@ -108,7 +109,11 @@ def make_raw_env(name: str, overrides: dict[str, Any] | None = None) -> gym.Env:
     """The bare highway-env env of a scenario (with the cheap observation); the benchmark's baseline."""
     scenario = get_scenario(name)
     config = scenario_config(scenario, overrides)
-    return gym.make(scenario.env_id, config=config, disable_env_checker=True)
+    # The scenario's duration ends every episode (ScenarioWrapper truncates there). highway-env
+    # registers two-way-v0 with max_episode_steps=15, which would cut a 20 s episode at 15 decisions:
+    # the time limit is set to the duration instead.
+    steps = math.ceil(float(config["duration"]) * float(config["policy_frequency"]))
+    return gym.make(scenario.env_id, config=config, disable_env_checker=True, max_episode_steps=steps)
 
 
 # ---------------------------------------------------------------------------------------------- wrapper
@@ -195,6 +200,7 @@ class ScenarioWrapper(gym.Wrapper):
         if self.event is not None and (seed is not None or not hasattr(self, "_event_seeded")):
             self.event.seed(seed)
             self._event_seeded = True
+        restore_vehicle_class_defaults(self.env.unwrapped.config)
         _, info = self.env.reset(seed=seed, options=options)
         env = self.env.unwrapped
         obs = self.builder.reset(env)

@@ -15,11 +15,14 @@ from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
+from highway_env import utils as highway_utils
 from highway_env.envs.common.graphics import EnvViewer  # importing highway_env registers its env ids
+from highway_env.vehicle.behavior import IDMVehicle
 
 from envs.scenarios import Scenario
 
 __all__ = [
+    "restore_vehicle_class_defaults",
     "scenario_defaults",
     "unwrapped_env",
     "enable_headless_rendering",
@@ -27,6 +30,41 @@ __all__ = [
     "ego_frame_to_world",
     "route_pixels",
 ]
+
+
+# highway-env's intersection-v0 tunes its traffic by assigning IDM parameters to the vehicle *class*
+# (IntersectionEnv._make_vehicles: DISTANCE_WANTED = 7, COMFORT_ACC_MAX = 6, COMFORT_ACC_MIN = -3), so
+# every later episode in the same process, of any scenario, would drive with them. Each class's own
+# values as imported, restored before every reset (intersection sets its values again in its reset).
+_CLASS_TUNED_PARAMS = ("DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN")
+_MISSING = object()
+
+
+def _behaviour_classes(root: type) -> list[type]:
+    out, todo = [], [root]
+    while todo:
+        cls = todo.pop()
+        out.append(cls)
+        todo.extend(cls.__subclasses__())
+    return out
+
+
+_IMPORTED_PARAMS = {cls: {name: cls.__dict__.get(name, _MISSING) for name in _CLASS_TUNED_PARAMS}
+                    for cls in _behaviour_classes(IDMVehicle)}
+
+
+def restore_vehicle_class_defaults(config: dict[str, Any]) -> None:
+    """Undo class-wide IDM tuning left by an earlier env in this process, for the traffic class of `config`."""
+    cls = highway_utils.class_from_path(config["other_vehicles_type"])
+    imported = _IMPORTED_PARAMS.get(cls)
+    if imported is None:  # a class defined after import: its own values are its defaults
+        return
+    for name, value in imported.items():
+        if value is _MISSING:
+            if name in cls.__dict__:
+                delattr(cls, name)  # inherit again, as at import
+        elif cls.__dict__.get(name, _MISSING) != value:
+            setattr(cls, name, value)
 
 
 def scenario_defaults(scenario: Scenario) -> dict[str, Any]:

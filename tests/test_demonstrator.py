@@ -5,7 +5,6 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from highway_env.vehicle.behavior import IDMVehicle
 from tensordict import TensorDict
 
 from envs import make_env
@@ -16,10 +15,6 @@ from envs.scenarios import SCENARIOS
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 
-# highway-env's intersection-v0 sets these IDMVehicle class attributes for the whole process when it makes its
-# vehicles (test_intersection_never_changes_lane does): the emergency-brake check restores highway-env's own values
-# (read here, at collection, before any env runs) so that its outcome does not depend on the test order.
-_IDM_DEFAULTS = {k: getattr(IDMVehicle, k) for k in ("DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN")}
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -91,11 +86,9 @@ def test_policy_copies_expert_action():
 
 
 @pytest.mark.parametrize("seed", [22, 23])
-def test_emergency_brake_survives_a_lead_that_stops(seed, monkeypatch):
+def test_emergency_brake_survives_a_lead_that_stops(seed):
     """Tuning seeds where the lead brakes to a standstill (the scenario's event, applied by make_env): set
     speeds reach down to 0 m/s, so the ego is not stuck at a 20 m/s floor, and the demonstrator does not crash."""
-    for name, value in _IDM_DEFAULTS.items():
-        monkeypatch.setattr(IDMVehicle, name, value)
     env = make_env("emergency-brake", seed=seed, expert_labels=True)
     wrapper = env.base_env._env
     assert min(wrapper.env.unwrapped.config["action"]["target_speeds"]) == 0

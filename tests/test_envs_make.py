@@ -10,7 +10,7 @@ import torch
 from highway_env.vehicle.kinematics import Vehicle
 from torchrl.envs.utils import check_env_specs
 
-from envs import SCENARIOS, make_env
+from envs import SCENARIOS, get_scenario, make_env
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.make import EXIT_COMMAND_DISTANCE, ScenarioWrapper
 from envs.observation import COMMAND_FOLLOW, COMMAND_RIGHT, ObservationConfig
@@ -361,3 +361,29 @@ def test_exit_command_turns_right_near_the_exit_and_arrival_completes():
         td = env.step_mdp(td)
     assert COMMAND_RIGHT in commands
     assert nxt["arrived"].item() and nxt["route_progress"].item() == 1.0
+
+
+def test_time_limit_is_the_scenario_duration():
+    """highway-env registers two-way-v0 with max_episode_steps=15: a 20 s episode must not end at 15."""
+    from envs.make import make_raw_env, scenario_config
+
+    for name in ("two-way", "highway"):
+        env = make_raw_env(name, overrides={"duration": 17})
+        assert env.spec.max_episode_steps == 17 * scenario_config(get_scenario(name))["policy_frequency"]
+        env.close()
+
+
+def test_intersection_does_not_change_later_episodes():
+    """intersection-v0 tunes IDM parameters on the vehicle class; a later highway episode must not see them."""
+    def highway_obs():
+        torch.manual_seed(0)  # the random actions of rollout()
+        env = make_env("highway", seed=3)
+        td = env.rollout(5, break_when_any_done=False)
+        env.close()
+        return td["agents"]
+
+    before = highway_obs()
+    inter = make_env("intersection", seed=0)
+    inter.reset()
+    inter.close()
+    assert torch.equal(before, highway_obs())
