@@ -81,7 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         _run([py, "trainers/ppo_finetune.py", f"init={bc_ckpt}", f"run_dir={ppo_dir}",
               f"train.total_frames={args.ppo_frames}", f"seed={args.seed}",
               "train.warmup_frames=256", "train.actor_ramp_frames=256",
-              "logger.eval_interval_frames=0", "checkpoint.interval_frames=512"],
+              "logger.eval_interval_frames=0", "checkpoint.interval_frames=512",
+              # synchronous collection: the same seed gives the same checkpoint (asynchronous workers
+              # do not: which weights collected a frame depends on timing)
+              "collector.asynchronous=false", "collector.reset_at_each_iter=true"],
              "3/4 PPO fine-tuning on highway from the BC checkpoint")
     else:
         print(f"== 3/4 PPO checkpoint exists: {ppo_ckpt}")
