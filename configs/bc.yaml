@@ -37,6 +37,8 @@ loss:
   waypoint_coeff: 0.1   # waypoint L2 [m], masked where the logged future is missing
   switch_coeff: 0.01    # alpha_4 * switch loss (Expert-ADS only)
   value_coeff: 0.0      # critic warm start on discounted returns-to-go; 0 = off
+  perception_coeff: 0.1   # alpha_1 * L_perc (BCE of perc_bev on the current occupancy / drivable share)
+  prediction_coeff: 0.2   # alpha_2 * L_pred (masked L2 [m] of pred_agents on future_agents)
   gamma: 0.99           # discount of the returns-to-go
 
 dagger:

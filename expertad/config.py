@@ -56,15 +56,17 @@ class ModelConfig:
     pa_iters: int = 50
     pa_mlp: bool = True
     pa_residual: bool = True
+    pa_regularizer: str = "shannon"  # soft top-tau entropy: "shannon" (Lei et al., the paper) | "binary"
     # ---- MoSE ----
     num_experts: int = 8
     top_k: int = 4
-    use_router: bool = True  # False: all experts, softmax-weighted
+    use_router: bool = True  # False: all N experts with equal weight 1/N, no gate parameters
+    routing: str = "sample"  # "sample": one decision per sample (mean of F_ego) | "token": per F_ego token (paper eq. gating)
     noisy_gating: bool = True  # noise only in training mode (BC); PPO turns it off
     noise_epsilon: float = 1e-2
     sparse_attention: bool = True  # False: every expert uses dense attention
-    block_size: int = 8
-    window: int = 4
+    block_size: int = 8  # generic block pattern only; the environmental experts' blocks are tracks / polylines
+    window: int = 4  # ego-state experts: ego token e sees ego steps |t - c(e)| <= window, agent a its last window+1 steps
     topk_keys: int = 8
     # ---- heads ----
     waypoint_scale: float = 20.0  # [m] per unit of the waypoint head's output
@@ -99,6 +101,10 @@ class ModelConfig:
         for name in ("pa_epsilon", "noise_epsilon", "waypoint_scale"):
             if not getattr(self, name) > 0:
                 bad(name, "a positive number")
+        if self.pa_regularizer not in ("shannon", "binary"):
+            bad("pa_regularizer", "'shannon' or 'binary'")
+        if self.routing not in ("sample", "token"):
+            bad("routing", "'sample' or 'token'")
         if self.window < 0:
             bad("window", "an integer >= 0")
         if self.d_model % self.heads:
@@ -183,3 +189,50 @@ class ModelConfig:
                 return GROUP_PATTERN[group]
         raise KeyError(name)
 
+
+    # ------------------------------------------------------------------ sparse patterns by meaning
+    def query_layout(self) -> dict[str, range]:
+        """Positions of the ego query F_ego's tokens: agent queries, lane queries, ego embeddings."""
+        k, m = self.num_agents, self.num_lanes
+        return {"agents": range(0, k), "lanes": range(k, k + m), "ego": range(k + m, k + m + self.num_ego_embed)}
+
+    def expert_key_sets(self, name: str) -> tuple[tuple[int, ...], ...] | None:
+        """C_i of every F_ego query of a block / sliding expert, by what the tokens stand for
+        (docs/model.md, "Sparse patterns"); None for the global top-k and dense experts (C_i is
+        chosen from all keys at run time). Key layouts are those of ``ModalityTokenizer``.
+
+        tracking (block)   keys K·T, agent a's track at a·T..a·T+T-1. Agent query a -> its own
+                           track; lane queries and ego tokens -> every agent's current state.
+        mapping (block)    keys M·P, lane m's polyline at m·P..m·P+P-1. Lane query m -> its own
+                           polyline; agent queries and ego tokens -> the first ⌈P/3⌉ points of
+                           every lane (from 10 m behind to 5 m ahead: the lanes beside the ego).
+        velocity / yaw / acceleration (sliding)
+                           keys T + K·T, the ego track at 0..T-1, agent a's at T + a·T.. Ego token
+                           e -> ego steps |t - c(e)| <= window, c(e) = ⌊(e+½)·T/E⌋ (the tokens
+                           slide over the ego's history); agent query a -> the last window+1
+                           steps of its own track; lane queries -> the last window+1 ego steps.
+        """
+        pattern = self.expert_pattern(name)
+        if pattern not in ("block", "sliding"):
+            return None
+        t, k, m, p, w = self.history, self.num_agents, self.num_lanes, self.lane_points, self.window
+        lay = self.query_layout()
+        sets: list[tuple[int, ...]] = []
+        if name == "tracking":
+            current = tuple(a * t + t - 1 for a in range(k))
+            sets += [tuple(range(a * t, a * t + t)) for a in range(k)]
+            sets += [current] * (len(lay["lanes"]) + len(lay["ego"]))
+        elif name == "mapping":
+            near = tuple(ln * p + j for ln in range(m) for j in range(-(-p // 3)))
+            sets += [near] * k
+            sets += [tuple(range(ln * p, ln * p + p)) for ln in range(m)]
+            sets += [near] * len(lay["ego"])
+        else:  # ego-state experts: keys = ego track then the agents' tracks
+            recent = range(max(0, t - 1 - w), t)
+            sets += [tuple(t + a * t + j for j in recent) for a in range(k)]
+            sets += [tuple(recent)] * m
+            e = len(lay["ego"])
+            for i in range(e):
+                c = min(t - 1, int((i + 0.5) * t / e))
+                sets.append(tuple(range(max(0, c - w), min(t, c + w + 1))))
+        return tuple(sets)

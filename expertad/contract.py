@@ -16,6 +16,7 @@ __all__ = [
     "OBS_KEYS",
     "DEFAULT_OBS_SHAPES",
     "DENSE_OUT_KEYS",
+    "AUX_OUT_KEYS",
     "ROUTING_KEYS",
     "EXPERT_OUT_KEYS",
     "SKILL_GROUPS",
@@ -49,8 +50,10 @@ DEFAULT_OBS_SHAPES: dict = {
     "action_mask": (NUM_ACTIONS,),
 }
 
-# Model outputs: every model writes DENSE_OUT_KEYS; Expert-ADS adds the routing outputs.
-DENSE_OUT_KEYS: tuple[str, ...] = ("logits", "waypoints", "state_value")
+# Model outputs: every model writes DENSE_OUT_KEYS (the planning / value outputs and the auxiliary
+# prediction and perception outputs, AUX_OUT_KEYS); Expert-ADS adds the routing outputs.
+AUX_OUT_KEYS: tuple[str, ...] = ("pred_agents", "perc_bev")  # [B,K,3,2] m, [B,2,H/4,W/4] logits
+DENSE_OUT_KEYS: tuple[str, ...] = ("logits", "waypoints", "state_value") + AUX_OUT_KEYS
 ROUTING_KEYS: tuple[str, ...] = ("router_logits", "router_probs", "expert_mask", "expert_weights", "routing_entropy")
 EXPERT_OUT_KEYS: tuple[str, ...] = DENSE_OUT_KEYS + ROUTING_KEYS
 

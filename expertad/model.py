@@ -1,7 +1,8 @@
 """Expert-ADS (Perception Adapter + Mixture of Sparse Experts) and the DenseADS baseline.
 
 Both read the observation TensorDict of docs/CONTRACTS.md and write ``logits`` [B,5],
-``waypoints`` [B,3,2] and ``state_value`` [B,1]; Expert-ADS also writes ``router_logits``,
+``waypoints`` [B,3,2], ``state_value`` [B,1], ``pred_agents`` [B,K,3,2] (motion prediction) and
+``perc_bev`` [B,2,H/4,W/4] (perception auxiliary logits); Expert-ADS also writes ``router_logits``,
 ``router_probs``, ``expert_mask``, ``expert_weights`` [B,8] and ``routing_entropy`` [B].
 Any leading batch shape is accepted (flattened internally, restored on output).
 """
@@ -14,9 +15,10 @@ import torch
 import torch.nn as nn
 
 from .config import EXPERT_NAMES, ModelConfig
-from .contract import DENSE_OUT_KEYS, OBS_KEYS, ROUTING_KEYS
-from .modules import (BEVEncoder, CrossAttention, HeadPool, MixtureOfSparseExperts, PerceptionAdapter, PlannerHead,
-                      ModalityTokenizer, QueryTransformer, ValueHead, modality_token_features, _ffn)
+from .contract import DENSE_OUT_KEYS, EXPERT_OUT_KEYS, OBS_KEYS, ROUTING_KEYS
+from .heads import HeadPool, PerceptionHead, PlannerHead, PredictionHead, ValueHead
+from .modules import (BEVEncoder, CrossAttention, MixtureOfSparseExperts, PerceptionAdapter, ModalityTokenizer,
+                      QueryTransformer, modality_token_features, _ffn)
 
 __all__ = ["ExpertADS", "DenseADS", "build_model", "num_params", "OBS_KEYS", "ROUTING_KEYS"]
 
@@ -79,11 +81,19 @@ class _Base(nn.Module):
         map_q = self.mapping(lanes, bev_map)  # [B, M, d]
         return torch.cat([agent_q, map_q, self.ego_embed.expand(b, -1, -1)], 1)  # F_ego [B, L, d]
 
-    def _heads(self, feats, obs) -> dict[str, torch.Tensor]:
+    def _build_aux_heads(self) -> None:
+        # the auxiliary heads are built last, so the other modules draw the same initial weights
+        # from the global RNG as before the heads existed (same seeds -> same routing at init)
+        self.prediction = PredictionHead(self.cfg)  # pred_agents (L_pred)
+        self.perception = PerceptionHead(self.cfg)  # perc_bev (L_perc)
+
+    def _heads(self, feats, obs, bev_track, bev_map) -> dict[str, torch.Tensor]:
         pooled = self.head_pool(feats, obs["ego"], obs["command"])  # [B, 3d]
         logits, waypoints = self.planner(pooled, obs["action_mask"])
         value = self.value(pooled if self.value_trunk_grad else pooled.detach())
-        return {"logits": logits, "waypoints": waypoints, "state_value": value}
+        return {"logits": logits, "waypoints": waypoints, "state_value": value,
+                "pred_agents": self.prediction(feats, obs["agents"]),  # [B, K, H, 2]
+                "perc_bev": self.perception(bev_track, bev_map)}  # [B, 2, H/4, W/4]
 
     def set_router_noise(self, enabled: bool) -> "_Base":
         """Switch router noise on/off (off for PPO: deterministic routing). No-op for DenseADS."""
@@ -107,12 +117,13 @@ class ExpertADS(_Base):
     """Expert-ADS: BEV encoder -> Perception Adapter -> tracking / mapping transformers -> ego query
     -> Mixture of Sparse Experts (router + 8 sparse experts) -> planner / value heads."""
 
-    out_keys = ["logits", "waypoints", "state_value", *ROUTING_KEYS]
+    out_keys = list(EXPERT_OUT_KEYS)
 
     def __init__(self, cfg: ModelConfig):
         super().__init__(cfg)
         self.adapter = PerceptionAdapter(cfg) if cfg.use_pa else None
         self.mose = MixtureOfSparseExperts(cfg)
+        self._build_aux_heads()
 
     def set_router_noise(self, enabled: bool) -> "ExpertADS":
         self.mose.noise_enabled = bool(enabled)
@@ -123,7 +134,7 @@ class ExpertADS(_Base):
         bev_track, bev_map = self.adapter(bev) if self.adapter is not None else (bev, bev)
         f_ego = self._queries(obs, bev_track, bev_map)  # [B, L, d]
         f_motion, gate = self.mose(f_ego, self.tokenizer.lazy(obs, bev))  # [B, L, d]
-        out = self._heads(f_ego + f_motion, obs)
+        out = self._heads(f_ego + f_motion, obs, bev_track, bev_map)
         out.update(router_logits=gate.logits, router_probs=gate.probs, expert_mask=gate.mask,
                    expert_weights=gate.weights, routing_entropy=gate.stats["entropy"])
         return out
@@ -134,7 +145,7 @@ class DenseADS(_Base):
     Perception Adapter, and one dense attention prediction block in which the ego query attends to
     the concatenation of all eight modality token sets (each embedded by FC + LayerNorm)."""
 
-    out_keys = ["logits", "waypoints", "state_value"]
+    out_keys = list(DENSE_OUT_KEYS)
 
     def __init__(self, cfg: ModelConfig):
         super().__init__(cfg)
@@ -145,6 +156,7 @@ class DenseADS(_Base):
         self.attn = CrossAttention(d, cfg.heads, "dense")
         self.ffn_norm = nn.LayerNorm(d)
         self.ffn = _ffn(d, cfg.ffn_mult)
+        self._build_aux_heads()
 
     def forward_tensors(self, obs):
         bev = self.bev_encoder(obs["bev"])
@@ -153,7 +165,7 @@ class DenseADS(_Base):
         context = torch.cat([self.embeds[n](tokens[n]) for n in EXPERT_NAMES], 1)  # [B, ΣLm, d]
         h = f_ego + self.attn(self.query_norm(f_ego), context)
         h = h + self.ffn(self.ffn_norm(h))
-        return self._heads(h, obs)
+        return self._heads(h, obs, bev, bev)
 
 
 def build_model(cfg: ModelConfig | dict[str, Any], **overrides: Any) -> ExpertADS | DenseADS:

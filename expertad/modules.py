@@ -1,5 +1,5 @@
 """Building blocks of Expert-ADS / DenseADS: BEV encoder, Perception Adapter, query transformers,
-sparse experts, the Mixture of Sparse Experts (MoSE) and the planner / value heads."""
+sparse experts and the Mixture of Sparse Experts (MoSE); the output heads are in heads.py."""
 
 from __future__ import annotations
 
@@ -10,12 +10,13 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .config import EXPERT_NAMES, ModelConfig
-from .functional import GateOutput, noisy_top_k_gate, routing_stats, soft_top_k, sparse_attention
-from .functional import _softmax as _softmax_rows
+from .attention import softmax_rows as _softmax_rows
+from .attention import sparse_attention, token_pair_attention
+from .functional import GateOutput, noisy_top_k_gate, routing_stats, soft_top_k
 
 __all__ = [
     "BEVEncoder", "PerceptionAdapter", "QueryTransformer", "CrossAttention", "SparseExpert",
-    "MixtureOfSparseExperts", "HeadPool", "PlannerHead", "ValueHead", "ModalityTokenizer", "modality_token_features",
+    "MixtureOfSparseExperts", "ModalityTokenizer", "modality_token_features",
 ]
 
 
@@ -67,6 +68,7 @@ class PerceptionAdapter(nn.Module):
         super().__init__()
         d = cfg.d_model
         self.tau, self.epsilon, self.iters = cfg.tau, cfg.pa_epsilon, cfg.pa_iters
+        self.regularizer = cfg.pa_regularizer  # Shannon (Lei et al., default) or binary entropy
         self.use_mlp, self.use_residual = cfg.pa_mlp, cfg.pa_residual
         self.task_weights = nn.Parameter(1.0 + 0.5 * torch.randn(len(self.tasks), d))  # w_t  [2, d]
         self.mlps = nn.ModuleList(
@@ -77,7 +79,8 @@ class PerceptionAdapter(nn.Module):
         """λ for every task: [B, 2, d]."""
         pooled = F.layer_norm(bev, bev.shape[-1:]).mean(1)  # [B, d]  mean_ij BEV~
         scores = pooled[:, None, :] * self.task_weights  # [B, 2, d]  (q1)
-        return soft_top_k(scores, self.tau, self.epsilon, self.iters)  # both tasks in one solve
+        return soft_top_k(scores, self.tau, self.epsilon, self.iters,
+                          regularizer=self.regularizer)  # (lambda_), both tasks in one solve
 
     def forward(self, bev: torch.Tensor) -> tuple[torch.Tensor, ...]:
         lam = self.selection(bev)  # [B, 2, d]
@@ -93,10 +96,12 @@ class PerceptionAdapter(nn.Module):
 class CrossAttention(nn.Module):
     """Multi-head cross attention with the sparse patterns of :func:`sparse_attention`."""
 
-    def __init__(self, d: int, heads: int, pattern: str = "dense", *, block_size=None, window=None, topk=None):
+    def __init__(self, d: int, heads: int, pattern: str = "dense", *, block_size=None, window=None, topk=None,
+                 key_sets=None):
         super().__init__()
         self.heads, self.pattern = heads, pattern
-        self.kw = {"block_size": block_size, "window": window, "topk": topk}
+        # key_sets: C_i per query position, by meaning (ModelConfig.expert_key_sets); None = index arithmetic
+        self.kw = {"block_size": block_size, "window": window, "topk": topk, "key_sets": key_sets}
         self.q_proj = nn.Linear(d, d)
         self.kv_proj = nn.Linear(d, 2 * d)
         self.o_proj = nn.Linear(d, d)
@@ -112,6 +117,19 @@ class CrossAttention(nn.Module):
         k, v = self.kv_proj(context).view(b, lk, 2, h, d // h).permute(2, 0, 3, 1, 4).contiguous()  # [b, h, Lk, dh]
         out = sparse_attention(q, k, v, self.pattern, **self.kw)  # [b, h, Lq, dh]
         return self.o_proj(out.transpose(1, 2).reshape(b, lq, d))
+
+    def pairs(self, query: torch.Tensor, context: torch.Tensor, rows: torch.Tensor,
+              positions: torch.Tensor) -> torch.Tensor:
+        """Per-token dispatch: query [P, d] (one F_ego token per pair, at ``positions`` [P]),
+        context [B', Lk, d], rows [P] the context row of each pair -> [P, d]."""
+        p_count, d = query.shape
+        b, lk = context.shape[:2]
+        h = self.heads
+        q = self.q_proj(query).view(p_count, h, d // h)  # [P, h, dh]
+        k, v = self.kv_proj(context).view(b, lk, 2, h, d // h).permute(2, 0, 3, 1, 4).contiguous()  # [b, h, Lk, dh]
+        out = token_pair_attention(q, k, v, rows, positions, self.pattern, topk=self.kw["topk"],
+                                   key_sets=self.kw["key_sets"])  # [P, h, dh]
+        return self.o_proj(out.reshape(p_count, d))
 
     def _dense_absorbed(self, query: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         # Dense attention with few queries over many keys (heads·Lq <= Lk/2, e.g. the tracking /
@@ -293,61 +311,90 @@ class SparseExpert(nn.Module):
         self.token_norm = nn.LayerNorm(d)
         self.token_mlp = _ffn(d, cfg.expert_ffn_mult)
         self.query_norm = nn.LayerNorm(d)
+        # C_i by what the tokens stand for (block: own track / polyline; sliding: the ego's history)
         self.attn = CrossAttention(d, cfg.heads, self.pattern, block_size=cfg.block_size, window=cfg.window,
-                                   topk=cfg.topk_keys)
+                                   topk=cfg.topk_keys, key_sets=cfg.expert_key_sets(name))
         self.ffn_norm = nn.LayerNorm(d)
         self.ffn = _ffn(d, cfg.expert_ffn_mult)
 
+    def keys(self, tokens: torch.Tensor) -> torch.Tensor:
+        """F_expert = Norm(FC(x)) + token MLP: [b, Lm, F_m] -> [b, Lm, d]."""
+        x = self.modality_norm(self.embed(tokens))
+        return x + self.token_mlp(self.token_norm(x))
+
     def forward(self, f_ego: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
-        x = self.modality_norm(self.embed(tokens))  # F_expert [b, Lm, d]
-        x = x + self.token_mlp(self.token_norm(x))
-        h = self.attn(self.query_norm(f_ego), x)  # MHCA(F_ego, F_expert, F_expert)  [b, L, d]
+        x = self.keys(tokens)  # F_expert [b, Lm, d]
+        h = self.attn(self.query_norm(f_ego), x)  # MHCA(F_ego, F_expert, F_expert)  [b, L, d]  (eq. interaction)
         return h + self.ffn(self.ffn_norm(f_ego + h))
+
+    def forward_pairs(self, f_tok: torch.Tensor, positions: torch.Tensor, tokens: torch.Tensor,
+                      rows: torch.Tensor) -> torch.Tensor:
+        """The same update for single F_ego tokens (per-token routing): f_tok [P, d] at query
+        ``positions`` [P] of the samples ``rows`` [P] into ``tokens`` [B', Lm, F_m] -> [P, d]."""
+        x = self.keys(tokens)  # [B', Lm, d]  once per sample that has a routed token
+        h = self.attn.pairs(self.query_norm(f_tok), x, rows, positions)  # [P, d]
+        return h + self.ffn(self.ffn_norm(f_tok + h))
 
 
 class MixtureOfSparseExperts(nn.Module):
     """Router + eight sparse experts with real sparse dispatch (paper eqs. gating, Router, MoE).
 
-        F_motion = Σ_{i ∈ TopK} R(F_ego)_i · F̄_expert_i
+        F_motion = Σ_{i ∈ TopK} R(F_ego)_i · F̄_expert_i                                    (MoE)
 
-    Per sample only its top-k experts run: samples are grouped by expert, gathered with
-    ``index_select``, run through that expert, weighted and scatter-added back (``index_add``).
-    With ``use_router=False`` every expert runs on every sample, weighted by softmax(x·W_gate).
-    The router input is LayerNorm(mean_L F_ego) [B, d]."""
+    ``routing="sample"``: one gate decision per sample on LayerNorm(mean_L F_ego) [B, d]; per
+    sample only its top-k experts run (samples grouped by expert, ``index_select``, run, weighted,
+    ``index_add``). ``routing="token"``: the gate acts on every token of LayerNorm(F_ego)
+    [B, L, d] as in eq. ``gating``; per expert only its (sample, token) pairs run the query side
+    (projection, sparse attention over that token's C_i, FFN), the key side (embedding, token MLP,
+    K/V) once per sample that has a routed token. ``use_router=False`` (the paper's "without
+    router" ablation): all N experts on every token with the equal weight 1/N, no gate parameters.
+
+    The routing outputs are per sample, [B, N], in both modes: in token mode ``probs``,
+    ``weights``, ``logits`` are the means over the L tokens, ``mask`` the share of the sample's
+    tokens routed to each expert (0/1 in sample mode) and ``entropy`` the mean token entropy, so
+    the switch loss on them equals the switch loss over tokens (:func:`switch_loss`)."""
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         d, n = cfg.d_model, cfg.num_experts
         feats = modality_token_features(cfg)
         self.experts = nn.ModuleDict({name: SparseExpert(name, feats[name], cfg) for name in EXPERT_NAMES})
-        self.router_norm = nn.LayerNorm(d)
-        self.w_gate = nn.Parameter(torch.randn(d, n) / math.sqrt(d))
-        self.w_noise = nn.Parameter(torch.zeros(d, n))
-        self.top_k, self.use_router = cfg.top_k, cfg.use_router
+        self.top_k, self.use_router, self.routing = cfg.top_k, cfg.use_router, cfg.routing
+        self.num_experts = n
+        if self.use_router:
+            self.router_norm = nn.LayerNorm(d)
+            self.w_gate = nn.Parameter(torch.randn(d, n) / math.sqrt(d))  # W_gate [d, N]
+            self.w_noise = nn.Parameter(torch.zeros(d, n))  # W_noise [d, N]
         self.noise_enabled = cfg.noisy_gating
         self.noise_epsilon = cfg.noise_epsilon
 
     def gate(self, f_ego: torch.Tensor) -> GateOutput:
-        x = self.router_norm(f_ego.mean(1))  # [B, d]
-        if self.use_router:
-            return noisy_top_k_gate(x, self.w_gate, self.w_noise, self.top_k, training=self.training,
-                                    noise=self.noise_enabled, noise_epsilon=self.noise_epsilon)
-        logits = x @ self.w_gate
-        probs = logits.softmax(-1)
-        mask = torch.ones_like(probs)
-        idx = torch.arange(probs.shape[-1], device=probs.device).expand_as(probs)
-        return GateOutput(logits, probs, idx, probs, probs, mask, routing_stats(probs, mask))
+        """Gate per sample ([B, N] fields) or per token ([B·L, N] fields, token-major)."""
+        if not self.use_router:  # equal weight 1/N on every expert, nothing learnt
+            b = f_ego.shape[0]
+            probs = f_ego.new_full((b, self.num_experts), 1.0 / self.num_experts)
+            mask = torch.ones_like(probs)
+            idx = torch.arange(self.num_experts, device=f_ego.device).expand(b, -1)
+            return GateOutput(torch.zeros_like(probs), probs, idx, probs, probs, mask, routing_stats(probs, mask))
+        x = self.router_norm(f_ego.flatten(0, 1) if self.routing == "token" else f_ego.mean(1))  # [B·L | B, d]
+        return noisy_top_k_gate(x, self.w_gate, self.w_noise, self.top_k, training=self.training,
+                                noise=self.noise_enabled, noise_epsilon=self.noise_epsilon)
 
     def forward(self, f_ego: torch.Tensor, tokens) -> tuple[torch.Tensor, GateOutput]:
         """f_ego [B, L, d]; tokens: mapping expert name -> raw modality tokens [B, L_m, F_m]
-        (a :class:`_LazyTokens` so that unselected modalities are never built)."""
+        (a :class:`_LazyTokens` so that unselected modalities are never built). Returns
+        F_motion [B, L, d] and the per-sample routing outputs."""
         gate = self.gate(f_ego)
+        if self.use_router and self.routing == "token":
+            return self._dispatch_tokens(f_ego, tokens, gate), self._per_sample(gate, f_ego.shape[0])
+        return self._dispatch_samples(f_ego, tokens, gate), gate
+
+    def _dispatch_samples(self, f_ego, tokens, gate: GateOutput) -> torch.Tensor:
         bsz = f_ego.shape[0]
         out = None  # F_motion [B, L, d]
         mask_t = gate.mask.t()  # [N, B]
         counts = mask_t.sum(1).long().tolist()  # samples per expert
-        # (expert, sample) pairs, sorted by expert then sample
-        samples = mask_t.nonzero()[:, 1]
+        samples = mask_t.nonzero()[:, 1]  # (expert, sample) pairs, sorted by expert then sample
         weights_t = gate.weights.t()  # [N, B]
         start = 0
         for e, (name, expert) in enumerate(self.experts.items()):
@@ -365,61 +412,30 @@ class MixtureOfSparseExperts(nn.Module):
                     out = torch.zeros_like(f_ego)
                 out.index_add_(0, idx, y)
             start += cnt
-        if out is None:
-            out = torch.zeros_like(f_ego)
-        return out, gate
+        return torch.zeros_like(f_ego) if out is None else out
 
+    def _dispatch_tokens(self, f_ego, tokens, gate: GateOutput) -> torch.Tensor:
+        bsz, length, d = f_ego.shape
+        flat = f_ego.reshape(bsz * length, d)  # [B·L, d]
+        out = torch.zeros_like(flat)
+        mask_t, weights_t = gate.mask.t(), gate.weights.t()  # [N, B·L]
+        for e, (name, expert) in enumerate(self.experts.items()):
+            tok = mask_t[e].nonzero().squeeze(1)  # [P] routed tokens, b·L + l
+            if tok.numel() == 0:
+                continue
+            sample, positions = tok // length, tok % length  # [P]
+            used, rows = torch.unique(sample, return_inverse=True)  # samples with a routed token
+            y = expert.forward_pairs(flat.index_select(0, tok), positions, tokens[name].index_select(0, used), rows)
+            out.index_add_(0, tok, y * weights_t[e].index_select(0, tok)[:, None])
+        return out.view(bsz, length, d)
 
-# --------------------------------------------------------------------------------------------
-class HeadPool(nn.Module):
-    """Features of the planner and value heads: [B, L, d] (+ current ego status and command)
-    -> [B, 2d (+d)], mean and max over the query tokens (computed once, shared by both heads)."""
-
-    def __init__(self, cfg: ModelConfig):
-        super().__init__()
-        d = cfg.d_model
-        self.norm = nn.LayerNorm(d)
-        self.ego_status = (nn.Linear(cfg.ego_features + cfg.num_commands, d)
-                           if cfg.planner_ego_status else None)
-        self.out_features = 3 * d if cfg.planner_ego_status else 2 * d
-        scale = torch.ones(cfg.ego_features)
-        scale[0], scale[4] = 1 / 20, 1 / 5  # speed [m/s], acceleration [m/s^2] to O(1)
-        self.register_buffer("ego_scale", scale, persistent=False)
-
-    def forward(self, feats: torch.Tensor, ego: torch.Tensor, command: torch.Tensor) -> torch.Tensor:
-        h = self.norm(feats)
-        parts = [h.mean(1), h.amax(1)]
-        if self.ego_status is not None:
-            parts.append(self.ego_status(torch.cat([ego[:, -1] * self.ego_scale, command], -1)))
-        return torch.cat(parts, -1)
-
-
-class PlannerHead(nn.Module):
-    """Planning module: logits over the 5 meta-actions (unavailable ones set to ``masked_logit``)
-    and ego waypoints [B, n_wp, 2] in metres at 1/2/3 s, from the pooled features."""
-
-    def __init__(self, cfg: ModelConfig, in_features: int):
-        super().__init__()
-        hid = cfg.planner_hidden
-        self.trunk = nn.Sequential(nn.Linear(in_features, hid), nn.GELU(), nn.Linear(hid, hid), nn.GELU())
-        self.logits = nn.Linear(hid, cfg.num_actions)
-        self.waypoints = nn.Linear(hid, 2 * cfg.num_waypoints)
-        self.scale, self.masked_logit, self.n_wp = cfg.waypoint_scale, cfg.masked_logit, cfg.num_waypoints
-
-    def forward(self, pooled: torch.Tensor, action_mask: torch.Tensor):
-        h = self.trunk(pooled)
-        logits = self.logits(h).masked_fill(~action_mask, self.masked_logit)  # [B, 5]
-        waypoints = self.waypoints(h).view(-1, self.n_wp, 2) * self.scale  # [B, 3, 2]
-        return logits, waypoints
-
-
-class ValueHead(nn.Module):
-    """State value V(s) [B, 1] for PPO, from the same pooled features as the planner."""
-
-    def __init__(self, cfg: ModelConfig, in_features: int):
-        super().__init__()
-        hid = cfg.planner_hidden
-        self.net = nn.Sequential(nn.Linear(in_features, hid), nn.GELU(), nn.Linear(hid, 1))
-
-    def forward(self, pooled: torch.Tensor) -> torch.Tensor:
-        return self.net(pooled)
+    @staticmethod
+    def _per_sample(gate: GateOutput, bsz: int) -> GateOutput:
+        # token-level fields [B·L, N] -> per-sample means [B, N] (see the class docstring)
+        mean = lambda x: x.view(bsz, -1, x.shape[-1]).mean(1)  # noqa: E731
+        probs, mask = mean(gate.probs), mean(gate.mask)
+        stats = routing_stats(probs, mask)
+        stats["entropy"] = gate.stats["entropy"].view(bsz, -1).mean(1)
+        stats["mean_entropy"] = stats["entropy"].mean()
+        top_w, top_i = mean(gate.weights).topk(gate.topk_idx.shape[-1], dim=-1)
+        return GateOutput(mean(gate.logits), probs, top_i, top_w, mean(gate.weights), mask, stats)

@@ -4,7 +4,7 @@ A checkpoint is one file written by `torch.save` of a plain dict that `torch.loa
 weights_only=True)` can read back without unpickling any Python object:
 
     {"format": "expertad-checkpoint",
-     "schema_version": 1,
+     "schema_version": 2,
      "tensors": {...},        # nested dicts of tensors (model / optimiser state dicts, RNG states)
      "meta": "<JSON string>"} # schema_version, kind, model_kind, model_cfg, obs_spec, counters, config
 
@@ -45,7 +45,9 @@ __all__ = [
 ]
 
 CHECKPOINT_FORMAT = "expertad-checkpoint"
-SCHEMA_VERSION = 1
+# 2: Expert-ADS with the prediction / perception heads and meaningful sparse patterns (issue 12); the
+#    weights of a version-1 model do not fit it, so a version-1 file is refused with both versions named.
+SCHEMA_VERSION = 2
 REQUIRED_META = ("schema_version", "kind", "model_kind", "model_cfg", "obs_spec", "counters", "config")
 KINDS = ("bc", "ppo")
 MODEL_KINDS = ("expert", "dense")
@@ -168,7 +170,8 @@ def load_checkpoint(
         raise CheckpointError(f"{path}: not an expertad checkpoint (no format={CHECKPOINT_FORMAT!r} marker)")
     version = payload.get("schema_version")
     if version != SCHEMA_VERSION:
-        raise CheckpointError(f"{path}: schema_version={version!r}, this code reads schema_version={SCHEMA_VERSION}")
+        raise CheckpointError(f"{path}: schema_version={version!r}, this code reads schema_version={SCHEMA_VERSION} "
+                              f"(retrain, or evaluate it with the release that wrote it)")
     try:
         meta = json.loads(payload["meta"])
     except (KeyError, TypeError, ValueError) as err:

@@ -89,6 +89,9 @@ def test_overfits_a_tiny_dataset(tiny_data, tmp_path):
     assert (tmp_path / "checkpoints" / "best.pt").is_file()
     assert (tmp_path / "logs" / "bc" / "scalars" / "val" / "action_accuracy.csv").is_file()
     assert (tmp_path / "logs" / "bc" / "scalars" / "val" / "collision_3s.csv").is_file()
+    for name in ("pred_ade", "pred_fde", "perc_occ_mae", "pred", "perc"):  # the auxiliary heads' metrics
+        assert (tmp_path / "logs" / "bc" / "scalars" / "val" / f"{name}.csv").is_file(), name
+    assert metrics["pred_fde"] >= 0 and 0 <= metrics["perc_occ_mae"] <= 1
     assert (tmp_path / "logs" / "bc" / "scalars" / "train" / "expert_load_0.csv").is_file()
     # weights_only=True loads the training checkpoint with plain torch
     raw = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
@@ -165,6 +168,9 @@ def test_missing_dataset_and_mismatched_shapes(tiny_data, tmp_path):
     ("loss.gamma=1.5", r"loss.gamma=1.5: expected a discount in \[0, 1\]"),
     ("data.val_fraction=0", r"data.val_fraction=0: expected a share in \(0, 1\)"),
     ("model.top_k=9", r"ModelConfig.top_k=9: expected <= num_experts=8"),
+    ("loss.prediction_coeff=-1", r"loss.prediction_coeff=-1: expected a weight >= 0"),
+    ("loss.perception_coeff=-0.5", r"loss.perception_coeff=-0.5: expected a weight >= 0"),
+    ("model.pa_regularizer=tsallis", r"ModelConfig.pa_regularizer='tsallis'"),
 ])
 def test_invalid_config_values_fail_early(override, message, tmp_path):
     # data.path does not exist: the config error must come first
@@ -214,3 +220,39 @@ def test_dagger_parts_round_trip_through_the_safe_loader(tmp_path):
     torch.save(part, tmp_path / "pickled.pt")  # the old format: a pickled TensorDict object
     with pytest.raises(CheckpointError, match="pickled.pt: not loadable with weights_only=True"):
         load_part(tmp_path / "pickled.pt")
+
+
+def test_prediction_and_perception_terms_of_the_bc_loss():
+    from _model_obs import random_obs
+    from expertad import build_model
+    from expertad.heads import perception_targets
+    from trainers.objectives.bc import bc_loss
+
+    torch.manual_seed(0)
+    model = build_model({"d_model": 16, "heads": 2, "tau": 8, "planner_hidden": 32, "bev_hidden": 4})
+    batch = random_obs((6,), seed=1)
+    batch["action"] = torch.ones(6, dtype=torch.long)
+    batch["future_ego"] = torch.randn(6, 3, 2)
+    batch["future_ego_mask"] = torch.ones(6, 3, dtype=torch.bool)
+    batch["future_agents"] = torch.randn(6, 8, 3, 2) * 10
+    mask = torch.rand(6, 8, 3) > 0.4
+    batch["future_agents_mask"] = mask
+    out = model(batch.clone())
+    w = {"action": 1.0, "waypoint": 0.1, "switch": 0.0, "value": 0.0, "perception": 0.0, "prediction": 0.0}
+    base, parts = bc_loss(out, batch, w)
+    # L_pred: mean Euclidean error over the valid (sample, agent, horizon) triples only
+    dist = (out["pred_agents"] - batch["future_agents"]).norm(dim=-1)
+    torch.testing.assert_close(parts["pred"], dist[mask].mean().detach(), atol=1e-4, rtol=1e-4)
+    moved = batch.clone()
+    moved["future_agents"] = torch.where(mask[..., None], batch["future_agents"], batch["future_agents"] + 100.0)
+    torch.testing.assert_close(bc_loss(out, moved, w)[1]["pred"], parts["pred"])  # masked targets are ignored
+    # L_perc: BCE on the current frame's occupied / drivable share per BEV token
+    target = perception_targets(batch["bev"])
+    assert target.shape == (6, 2, 8, 8) and 0 <= target.min() and target.max() <= 1
+    ref = torch.nn.functional.binary_cross_entropy_with_logits(out["perc_bev"], target)
+    torch.testing.assert_close(parts["perc"], ref.detach())
+    # the weights add the terms, and L_perc trains the Perception Adapter's task weights
+    total, _ = bc_loss(out, batch, {**w, "perception": 0.5, "prediction": 0.2})
+    torch.testing.assert_close(total.detach(), base.detach() + 0.5 * parts["perc"] + 0.2 * parts["pred"])
+    (g,) = torch.autograd.grad(0.5 * ref, model.adapter.task_weights)
+    assert g.abs().sum() > 0

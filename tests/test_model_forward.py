@@ -18,6 +18,8 @@ def check_contract(out, batch, expert: bool):
     assert out["logits"].shape == b + (5,)
     assert out["waypoints"].shape == b + (3, 2)
     assert out["state_value"].shape == b + (1,)
+    assert out["pred_agents"].shape == b + (8, 3, 2)
+    assert out["perc_bev"].shape == b + (2, 8, 8)
     if expert:
         for key in ("router_logits", "router_probs", "expert_mask", "expert_weights"):
             assert out[key].shape == b + (8,), key
@@ -59,7 +61,8 @@ def test_any_leading_batch_shape(batch):
 
 ABLATIONS = [{"use_pa": False}, {"pa_mlp": False}, {"pa_residual": False}, {"tau": 64}, {"tau": 8},
              {"use_router": False}, {"sparse_attention": False}, {"top_k": 1}, {"top_k": 8},
-             {"noisy_gating": False}, {"planner_ego_status": False}]
+             {"noisy_gating": False}, {"planner_ego_status": False}, {"pa_regularizer": "binary"},
+             {"routing": "token"}, {"routing": "token", "top_k": 1}]
 
 
 @pytest.mark.parametrize("overrides", ABLATIONS, ids=[json.dumps(a) for a in ABLATIONS])
@@ -70,7 +73,7 @@ def test_ablation_switches_build_and_train(overrides):
     check_contract(out, (4,), True)
     if overrides.get("use_router") is False:
         assert out["expert_mask"].eq(1).all()
-        torch.testing.assert_close(out["expert_weights"], out["router_probs"])
+        torch.testing.assert_close(out["expert_weights"], torch.full((4, 8), 1 / 8))
     if overrides.get("use_pa") is False:
         assert model.adapter is None
     loss = torch.nn.functional.cross_entropy(out["logits"], torch.ones(4, dtype=torch.long)) \

@@ -20,58 +20,119 @@ def paper_scores(batch, d, scale=1.0, seed=0, dtype=torch.float32):
 
 
 # ---------------------------------------------------------------------------------------- soft top-k
+REGS = pytest.mark.parametrize("reg", ["shannon", "binary"])
+
+
+@REGS
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("epsilon", [1.0, 0.1, 0.01, 1e-3])
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
-def test_soft_top_k_sums_and_bounds(dtype, epsilon, scale):
+def test_soft_top_k_sums_and_bounds(dtype, epsilon, scale, reg):
     d, k = 256, 128  # the paper's shape
-    lam = soft_top_k(paper_scores(8, d, scale, dtype=dtype), k, epsilon, iters=50)
+    lam = soft_top_k(paper_scores(8, d, scale, dtype=dtype), k, epsilon, iters=50, regularizer=reg)
     assert lam.shape == (8, d) and lam.dtype == dtype
     assert (lam >= 0).all() and (lam <= 1).all()
     assert (lam.sum(-1) - k).abs().max().item() <= 1e-3 * k
 
 
+@REGS
 @pytest.mark.parametrize("d,k", [(64, 5), (64, 32), (10, 9), (7, 0.5)])
-def test_soft_top_k_other_sizes_and_leading_dims(d, k):
+def test_soft_top_k_other_sizes_and_leading_dims(d, k, reg):
     s = paper_scores(6, d).view(2, 3, d)
-    lam = soft_top_k(s, k, 0.01, 50)
+    lam = soft_top_k(s, k, 0.01, 50, regularizer=reg)
     assert lam.shape == (2, 3, d)
     assert (lam.sum(-1) - k).abs().max().item() <= 1e-3 * k
 
 
-def test_soft_top_k_edge_cases():
+@REGS
+def test_soft_top_k_edge_cases(reg):
     s = torch.randn(3, 8)
-    assert torch.equal(soft_top_k(s, 8, 0.1), torch.ones(3, 8))
+    assert torch.equal(soft_top_k(s, 8, 0.1, regularizer=reg), torch.ones(3, 8))  # τ = d
     for bad_k in (0, -1, 9):
         with pytest.raises(ValueError, match="k="):
-            soft_top_k(s, bad_k, 0.1)
+            soft_top_k(s, bad_k, 0.1, regularizer=reg)
     with pytest.raises(ValueError, match="epsilon"):
-        soft_top_k(s, 2, 0.0)
+        soft_top_k(s, 2, 0.0, regularizer=reg)
     # equal scores: every channel gets k/d
-    assert torch.allclose(soft_top_k(torch.zeros(2, 8), 2, 0.1), torch.full((2, 8), 0.25), atol=1e-5)
+    assert torch.allclose(soft_top_k(torch.zeros(2, 8), 2, 0.1, regularizer=reg), torch.full((2, 8), 0.25), atol=1e-5)
+    # ties: tied channels get the same value, at any ε
+    for eps in (1.0, 0.01, 1e-3):
+        lam = soft_top_k(torch.tensor([[2.0, 2.0, 2.0, 0.0, 0.0, -1.0]]), 2, eps, regularizer=reg)
+        assert torch.allclose(lam[0, :3], lam[0, :1].expand(3)) and torch.allclose(lam[0, 3:5], lam[0, 3:4].expand(2))
+        assert abs(lam.sum().item() - 2) <= 2e-3
 
 
-def test_soft_top_k_gradient_is_exact():
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_soft_top_k_shannon_solver_converges_without_its_exact_start(monkeypatch, dtype):
+    # the sorted exact start usually leaves nothing to do; the safeguarded loop alone must still
+    # meet the guarantee (from the equal-scores start)
+    import expertad.functional as fn
+    monkeypatch.setattr(fn, "_shannon_start", lambda z, k: -z.mean(-1, keepdim=True) + math.log(k / z.shape[-1]))
+    for eps in (1.0, 0.1, 0.01, 1e-3):
+        for scale in (1e-3, 1.0, 1e3):
+            lam = soft_top_k(paper_scores(8, 256, scale, dtype=dtype), 128, eps, iters=50)
+            assert (lam.sum(-1) - 128).abs().max().item() <= 1e-3 * 128, (eps, scale)
+
+
+def test_soft_top_k_rejects_unknown_regularizer():
+    with pytest.raises(ValueError, match="regularizer"):
+        soft_top_k(torch.randn(2, 8), 2, 0.1, regularizer="tsallis")
+
+
+def test_soft_top_k_shannon_is_the_kkt_solution():
+    # λ_i = min(1, exp((s_i + b)/ε)): on uncapped channels ε·log λ_i - s_i is one constant b
+    s = paper_scores(4, 256, 1.0, dtype=torch.float64)
+    for eps in (1.0, 0.1, 0.03):
+        lam = soft_top_k(s, 128, eps, regularizer="shannon", tol=1e-12)
+        free = lam < 1 - 1e-9
+        b = eps * lam.clamp_min(1e-300).log() - s
+        for row in range(4):
+            br = b[row][free[row]]
+            assert br.numel() > 0 and (br.max() - br.min()).item() < 1e-8
+            # capped channels are exactly the top scores: min capped score >= max free score
+            if (~free[row]).any():
+                assert s[row][~free[row]].min() >= s[row][free[row]].max()
+        # and it is the fixed point of Lei et al.'s water-filling iteration b <- ε log((k - #capped)/Σ_free e^{s/ε})
+        z = (s / eps)
+        bb = torch.zeros(4, 1, dtype=torch.float64)
+        for _ in range(500):
+            lam_it = (z + bb).clamp(max=0).exp()
+            capped = lam_it >= 1
+            bb = torch.log((128 - capped.sum(-1, keepdim=True)) / (z.exp() * ~capped).sum(-1, keepdim=True))
+        assert torch.allclose(lam, (z + bb).clamp(max=0).exp(), atol=1e-6)
+
+
+def test_soft_top_k_the_two_operators_differ_at_paper_size():
+    s = paper_scores(8, 256, 1.0, dtype=torch.float64)
+    diff = (soft_top_k(s, 128, 0.05, regularizer="shannon") - soft_top_k(s, 128, 0.05, regularizer="binary")).abs()
+    assert diff.max().item() > 0.1  # not the same operator under another name
+
+
+@REGS
+def test_soft_top_k_gradient_is_exact(reg):
     torch.manual_seed(0)
     s = torch.randn(3, 7, dtype=torch.float64, requires_grad=True)
-    assert torch.autograd.gradcheck(lambda x: soft_top_k(x, 3, 0.5, 50, tol=1e-12), (s,))
+    assert torch.autograd.gradcheck(lambda x: soft_top_k(x, 3, 0.5, 50, tol=1e-12, regularizer=reg), (s,))
     s2 = torch.randn(2, 6, dtype=torch.float64, requires_grad=True)
-    assert torch.autograd.gradcheck(lambda x: soft_top_k(x, 2.5, 0.2, 50, tol=1e-12), (s2,))
+    assert torch.autograd.gradcheck(lambda x: soft_top_k(x, 2.5, 0.2, 50, tol=1e-12, regularizer=reg), (s2,))
 
 
-def test_soft_top_k_gradient_keeps_the_constraint():
+@REGS
+def test_soft_top_k_gradient_keeps_the_constraint(reg):
     # d/ds of Σλ is zero (the sum is pinned to k); the Jacobian rows sum to zero
     s = torch.randn(4, 16, dtype=torch.float64, requires_grad=True)
-    soft_top_k(s, 5, 0.3, tol=1e-12).sum().backward()
+    soft_top_k(s, 5, 0.3, tol=1e-12, regularizer=reg).sum().backward()
     assert s.grad.abs().max().item() < 1e-8
 
 
-def test_soft_top_k_approaches_hard_top_k():
+@REGS
+def test_soft_top_k_approaches_hard_top_k(reg):
     torch.manual_seed(0)
     s = torch.randn(5, 32, dtype=torch.float64)
     k = 8
     hard = torch.zeros_like(s).scatter(-1, s.topk(k, -1).indices, 1.0)
-    dists = [(soft_top_k(s, k, eps, 50) - hard).abs().sum().item() for eps in (1.0, 0.3, 0.1, 0.03, 0.01, 1e-3)]
+    dists = [(soft_top_k(s, k, eps, 50, regularizer=reg) - hard).abs().sum().item()
+             for eps in (1.0, 0.3, 0.1, 0.03, 0.01, 1e-3)]
     assert all(a > b for a, b in zip(dists, dists[1:])), dists
     assert dists[-1] < 0.05
 

@@ -36,15 +36,18 @@ def test_sparse_dispatch_equals_dense_mixture_with_all_experts(sparse_attention)
         torch.testing.assert_close(out, dense_mixture(model.mose, f_ego, tokens, gate.probs), atol=1e-5, rtol=1e-5)
 
 
-def test_router_off_runs_all_experts_softmax_weighted():
+def test_router_off_runs_all_experts_with_equal_weights_and_no_gate():
     torch.manual_seed(0)
     model = build_model({"use_router": False}).eval()
+    names = [n for n, _ in model.mose.named_parameters()]
+    assert not any(n.startswith(("w_gate", "w_noise", "router_norm")) for n in names), names
     with torch.no_grad():
         f_ego, tokens = trunk_inputs(model)
         out, gate = model.mose(f_ego, tokens)
         assert gate.mask.eq(1).all()
-        torch.testing.assert_close(gate.weights, gate.probs)
-        torch.testing.assert_close(out, dense_mixture(model.mose, f_ego, tokens, gate.probs), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(gate.weights, torch.full((6, 8), 1 / 8))
+        torch.testing.assert_close(out, dense_mixture(model.mose, f_ego, tokens, torch.full((6, 8), 1 / 8)),
+                                   atol=1e-5, rtol=1e-5)
 
 
 @pytest.mark.parametrize("top_k", [1, 2, 4])
@@ -119,3 +122,64 @@ def test_router_noise_absent_in_eval_and_when_disabled():
         torch.testing.assert_close(d1["router_logits"], a["router_logits"])
         torch.testing.assert_close(d1["expert_mask"], a["expert_mask"])
     assert build_model({"noisy_gating": False}).mose.noise_enabled is False
+
+
+# ---------------------------------------------------------------------------------------- per-token routing
+def token_mixture(mose, f_ego, tokens, weights):
+    """Reference for per-token routing: every expert on every sample, mixed per token. weights [B, L, N]."""
+    out = torch.zeros_like(f_ego)
+    for e, (name, expert) in enumerate(mose.experts.items()):
+        out = out + weights[..., e, None] * expert(f_ego, tokens[name])
+    return out
+
+
+@pytest.mark.parametrize("top_k", [1, 4])
+def test_token_dispatch_runs_only_routed_tokens_and_equals_the_mixture(top_k):
+    torch.manual_seed(5)
+    model = build_model({"routing": "token", "top_k": top_k}).eval()
+    pairs = {}
+    originals = {}
+    for name, expert in model.mose.experts.items():
+        originals[name] = expert.forward_pairs
+
+        def counted(f_tok, positions, toks, rows, name=name):
+            pairs[name] = (f_tok.shape[0], toks.shape[0])
+            return originals[name](f_tok, positions, toks, rows)
+        expert.forward_pairs = counted
+    with torch.no_grad():
+        f_ego, tokens = trunk_inputs(model, batch=5)
+        gate = model.mose.gate(f_ego)  # token-level [B·L, N]
+        out, per_sample = model.mose(f_ego, tokens)
+        b, length = f_ego.shape[:2]
+        assert gate.mask.shape == (b * length, 8) and gate.mask.sum(-1).eq(top_k).all()
+        counts = gate.mask.sum(0).long().tolist()
+        for e, name in enumerate(EXPERT_NAMES):  # each expert ran on exactly its routed tokens
+            assert pairs.get(name, (0, 0))[0] == counts[e], name
+        assert sum(v[0] for v in pairs.values()) == b * length * top_k
+        ref = token_mixture(model.mose, f_ego, tokens, gate.weights.view(b, length, 8))
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=1e-5)
+    # per-sample outputs: means over the tokens; the mask is the share of tokens per expert (sums to k)
+    torch.testing.assert_close(per_sample.mask.sum(-1), torch.full((b,), float(top_k)))
+    torch.testing.assert_close(per_sample.probs, gate.probs.view(b, length, 8).mean(1))
+
+
+def test_token_switch_loss_equals_the_loss_over_tokens():
+    torch.manual_seed(6)
+    model = build_model({"routing": "token"}).train()
+    f_ego, tokens = trunk_inputs(model, batch=4)
+    torch.manual_seed(0)
+    gate = model.mose.gate(f_ego)
+    per_sample = model.mose._per_sample(gate, 4)
+    over_tokens = switch_loss(gate.probs, gate.mask)
+    torch.testing.assert_close(switch_loss(per_sample.probs, per_sample.mask), over_tokens)
+    g = torch.autograd.grad(over_tokens, model.mose.w_gate)[0]
+    assert g.abs().sum() > 0
+
+
+def test_expert_load_has_one_definition_summing_to_one():
+    from expertad.functional import expert_load, routing_stats
+    mask = torch.zeros(5, 8).scatter(-1, torch.randint(0, 8, (5, 4)), 1.0)
+    load = expert_load(mask)
+    torch.testing.assert_close(load.sum(), torch.tensor(1.0))
+    torch.testing.assert_close(routing_stats(torch.full((5, 8), 1 / 8), mask)["load"], load)
+    torch.testing.assert_close(expert_load(torch.ones(3, 8)), torch.full((8,), 1 / 8))

@@ -27,6 +27,7 @@ from tqdm import tqdm
 if __package__ in (None, ""):  # `python trainers/bc.py` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from expertad.functional import expert_load  # noqa: E402
 from policies import make_actor_critic_from_config, model_of, obs_shapes_of_config, policy_meta  # noqa: E402
 from policies.checkpoint import CheckpointError, get_rng_state, load_checkpoint, save_checkpoint, set_rng_state  # noqa: E402
 from policies.models import model_config  # noqa: E402
@@ -122,7 +123,7 @@ def train(cfg: DictConfig) -> dict:
             batches = epoch_batches(len(train_data), int(cfg.train.batch_size), int(cfg.seed), epoch)
             sums, seen = {}, 0
             bar = tqdm(total=len(batches), initial=int(counters["step_in_epoch"]), desc=f"epoch {epoch + 1}/{total_epochs}",
-                       disable=not cfg.logger.progress_bar, leave=False)
+                       disable=None if cfg.logger.progress_bar else True, leave=False)  # None: only on a terminal
             for idx in batches[int(counters["step_in_epoch"]):]:
                 rng_before_step = get_rng_state()
                 with timer.section("data"):
@@ -169,8 +170,8 @@ def train(cfg: DictConfig) -> dict:
                     load = sums.pop("_load", None)
                     for k, v in sums.items():
                         logger.log_scalar(f"train/{k}", v / seen, step=step)
-                    if load is not None:
-                        for i, v in enumerate((load / seen).tolist()):
+                    if load is not None:  # the epoch's routing counts as shares summing to 1
+                        for i, v in enumerate(expert_load(load[None]).tolist()):
                             logger.log_scalar(f"train/expert_load_{i}", v, step=step)
                 for k, v in val_metrics.items():
                     logger.log_scalar(f"val/{k}", float(v), step=step)

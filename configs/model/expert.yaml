@@ -13,10 +13,12 @@ pa_epsilon: 0.05
 pa_iters: 50
 pa_mlp: true
 pa_residual: true
+pa_regularizer: shannon  # soft top-tau entropy (eq. lambda_): shannon (Lei et al., the paper) | binary
 # MoSE (ablations: top_k, use_router, sparse_attention)
 num_experts: 8
 top_k: 4
-use_router: true
+use_router: true  # false: all 8 experts with equal weight 1/8, no gate parameters
+routing: sample  # sample (one decision per sample) | token (per F_ego token, paper eq. gating)
 noisy_gating: true  # noise only in training mode (BC); the eval/PPO path is deterministic
 noise_epsilon: 0.01
 sparse_attention: true

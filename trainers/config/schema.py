@@ -24,9 +24,11 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-__all__ = ["RunConfig", "LoggerConfig", "BCConfig", "PPOConfig", "register_schemas", "plain_config", "LOGGER_BACKENDS"]
+__all__ = ["RunConfig", "LoggerConfig", "BCConfig", "PPOConfig", "register_schemas", "plain_config", "LOGGER_BACKENDS",
+           "COLLECTOR_BACKENDS"]
 
 LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+COLLECTOR_BACKENDS = ("local", "ray")
 
 
 # --------------------------------------------------------------------------------------------- shared
@@ -91,6 +93,8 @@ class BCLossConfig:
     waypoint_coeff: float = 0.1  # waypoint L2 [m], masked where the logged future is missing
     switch_coeff: float = 0.01  # alpha_4 * switch loss (Expert-ADS only)
     value_coeff: float = 0.0  # critic warm start on discounted returns-to-go; 0 = off
+    perception_coeff: float = 0.1  # alpha_1 * L_perc (BCE of perc_bev on the current occupancy / drivable share)
+    prediction_coeff: float = 0.2  # alpha_2 * L_pred (masked L2 [m] of pred_agents on future_agents)
     gamma: float = 0.99  # discount of the returns-to-go
 
 
@@ -142,6 +146,11 @@ class PPOCollectorConfig:
     asynchronous: bool = True
     reset_at_each_iter: bool = False
     max_frames_per_traj: int = -1
+    # local: the collectors above, worker processes on this machine; ray: torchrl's RayCollector,
+    # one remote collector (a Ray actor) per worker, weights pushed from the trainer (docs/scale-out.md)
+    backend: str = "local"
+    ray_address: str = ""  # ray backend: an existing cluster ("auto", "ray://HOST:10001"); empty starts a local one
+    ray_num_cpus: int = 2  # CPUs of the local Ray instance started when ray_address is empty
 
 
 @dataclass

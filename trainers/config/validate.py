@@ -13,10 +13,12 @@ import math
 from typing import Any, Callable, Mapping
 
 from expertad.errors import InputError
+from envs.make import scenario_config
 from envs.scenarios import get_scenario
 from policies.models import model_config
 from trainers.config.renames import renamed_key_problems
-from trainers.config.schema import LOGGER_BACKENDS
+from trainers.config.schema import COLLECTOR_BACKENDS, LOGGER_BACKENDS
+from trainers.rl.envs import env_overrides
 
 __all__ = ["ConfigError", "validate_config"]
 
@@ -102,6 +104,28 @@ class _Checker:
                 self.problems.append(f"{dotted}: {err}")
         return names
 
+    def env_overrides(self, scenarios: list[str]) -> None:
+        """`env.overrides` checked for every scenario they apply to by make_env's own check
+        (envs.make.scenario_config: key and value type), before any env starts."""
+        try:
+            overrides = env_overrides(self.cfg)
+        except (TypeError, ValueError):
+            self.problems.append(f"env.overrides={_get(self.cfg, 'env.overrides')!r}: expected a mapping of "
+                                 "highway-env config keys")
+            return
+        seen: list[str] = []
+        for name in dict.fromkeys(scenarios):
+            try:
+                scenario = get_scenario(name)
+            except ValueError:
+                continue  # reported by scenarios()
+            try:
+                scenario_config(scenario, overrides)
+            except InputError as err:
+                if str(err) not in seen:
+                    seen.append(str(err))
+        self.problems.extend(f"env.overrides: {message}" for message in seen)
+
     def model(self, model_cfg: Mapping[str, Any] | None, where: str) -> None:
         if model_cfg is None:
             return
@@ -131,7 +155,8 @@ def _bc(c: _Checker) -> None:
     c.need("train.batch_size", int_at_least(1))
     c.need("train.epochs", int_at_least(0))
     c.need("checkpoint.interval_epochs", int_at_least(1))
-    for name in ("action_coeff", "waypoint_coeff", "switch_coeff", "value_coeff"):
+    for name in ("action_coeff", "waypoint_coeff", "switch_coeff", "value_coeff", "perception_coeff",
+                 "prediction_coeff"):
         c.need(f"loss.{name}", ((lambda v: is_num(v) and v >= 0), "a weight >= 0"))
     c.need("loss.gamma", ((lambda v: is_num(v) and 0 <= v <= 1), "a discount in [0, 1]"))
     c.need("data.val_fraction", ((lambda v: is_num(v) and 0 < v < 1), "a share in (0, 1)"))
@@ -160,6 +185,12 @@ def _ppo(c: _Checker, model_cfg: Mapping[str, Any] | None) -> None:
     per = c.need("collector.envs_per_worker", int_at_least(1))
     is_async = c.need("collector.asynchronous", BOOL)
     c.need("collector.reset_at_each_iter", BOOL)
+    backend = c.need("collector.backend", ((lambda v: v in COLLECTOR_BACKENDS), " | ".join(COLLECTOR_BACKENDS)))
+    c.need("collector.ray_address", ((lambda v: isinstance(v, str)), "a Ray address (empty: start a local Ray)"))
+    c.need("collector.ray_num_cpus", int_at_least(1))
+    if backend == "ray" and importlib.util.find_spec("ray") is None:
+        c.problems.append("collector.backend='ray': the ray package is not installed (pip install -e '.[ray]'); "
+                          "expected local here")
     c.need("collector.max_frames_per_traj", ((lambda v: is_int(v) and (v == -1 or v > 0)), "-1 or an integer >= 1"))
     c.need("optim.num_epochs", int_at_least(1))
     mbs = c.need("optim.mini_batch_size", int_at_least(1))
@@ -193,7 +224,8 @@ def _ppo(c: _Checker, model_cfg: Mapping[str, Any] | None) -> None:
             f"env.scenarios has {len(scenarios)} scenarios but collector.num_workers={workers} x "
             f"collector.envs_per_worker={per} = {workers * per} envs: each env drives one scenario "
             f"(env k: scenarios[k % {len(scenarios)}]); expected at least {len(scenarios)} envs")
-    c.scenarios("logger.eval_scenarios", allow_none=True)
+    eval_scenarios = c.scenarios("logger.eval_scenarios", allow_none=True)
+    c.env_overrides(scenarios + eval_scenarios)
     c.model(model_cfg, "the init checkpoint's model_cfg" if _get(c.cfg, "init") else "model")
 
 

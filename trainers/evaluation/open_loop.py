@@ -20,6 +20,8 @@ from collections.abc import Mapping
 
 import torch
 
+from expertad.functional import expert_load
+
 __all__ = [
     "HORIZONS_S",
     "l2_errors",
@@ -27,7 +29,6 @@ __all__ = [
     "boxes_overlap",
     "planned_collisions",
     "action_correct",
-    "expert_load",
     "OpenLoopMetrics",
 ]
 
@@ -116,16 +117,12 @@ def action_correct(logits: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     return logits.argmax(-1) == action.reshape(logits.shape[:-1]).long()
 
 
-def expert_load(expert_mask: torch.Tensor) -> torch.Tensor:
-    """Share of decisions sent to each expert: [B, N] -> [N] (sums to top_k)."""
-    return expert_mask.float().mean(0)
-
-
 class OpenLoopMetrics:
     """Accumulates the open-loop metrics over batches; `compute()` -> flat dict of floats.
 
     Keys: l2_1s, l2_2s, l2_3s, l2_mean, collision_1s.., action_accuracy, and with routing outputs
-    expert_load_<i>, routing_entropy, dead_experts.
+    expert_load_<i> (expertad.functional.expert_load: each expert's share of all routing
+    assignments, summing to 1), routing_entropy, dead_experts.
     """
 
     def __init__(self, horizons: tuple[int, ...] = HORIZONS_S):
@@ -183,7 +180,7 @@ class OpenLoopMetrics:
             for i, h in enumerate(self.horizons):
                 res[f"collision_{h}s"] = float(coll[i])
         if self.load_sum is not None and self.count:
-            load = self.load_sum / self.count
+            load = expert_load(self.load_sum[None])  # the counts of all batches: shares summing to 1
             for i, v in enumerate(load.tolist()):
                 res[f"expert_load_{i}"] = v
             res["dead_experts"] = float((load == 0).sum())

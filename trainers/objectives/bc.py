@@ -1,9 +1,14 @@
 """The behaviour-cloning objective and the training view it reads.
 
-    L = w_a CE(logits, action) + w_w L2(waypoints, future_ego | mask) + alpha_4 L_switch + w_v MSE(V, RTG)
+    L = alpha_1 L_perc + alpha_2 L_pred + [w_a CE(logits, action) + w_w L2(waypoints, future_ego | mask)]
+        + alpha_4 L_switch + w_v MSE(V, RTG)
 
-(paper Eq. L_total: the planning losses plus alpha_4 times the switch loss L_switch = N sum_i f_i P_i,
-expertad.functional.switch_loss; the value term is an optional critic warm start for PPO.)
+(paper eq. ``L_total``: L = α1·L_perc + α2·L_pred + α3·L_plan + α4·L_switch. L_plan is the bracket,
+with α3 folded into w_a / w_w; L_pred = masked L2 of ``pred_agents`` on ``future_agents``
+(loss.prediction_coeff = α2); L_perc = BCE of ``perc_bev`` on the current frame's occupancy /
+drivable share per BEV token (loss.perception_coeff = α1, expertad.heads.perception_targets);
+L_switch = N Σ_i f_i P_i, expertad.functional.switch_loss (loss.switch_coeff = α4). The value term
+is an optional critic warm start for PPO.)
 """
 
 from __future__ import annotations
@@ -16,8 +21,13 @@ from tensordict import TensorDict, TensorDictBase
 
 from expertad.contract import OBS_KEYS
 from expertad.functional import switch_loss
+from expertad.heads import perception_targets
 
-__all__ = ["TARGET_KEYS", "BC_KEYS", "returns_to_go", "bc_view", "bc_loss", "loss_weights"]
+__all__ = ["TARGET_KEYS", "BC_KEYS", "LOSS_TERMS", "returns_to_go", "bc_view", "bc_loss", "loss_weights",
+           "prediction_errors", "perception_loss"]
+
+# every weight of the objective, read from the `loss` config as `<name>_coeff`
+LOSS_TERMS = ("action", "waypoint", "switch", "value", "perception", "prediction")
 
 TARGET_KEYS = ("action", "future_ego", "future_ego_mask", "future_agents", "future_agents_mask", "return_to_go",
                "episode")
@@ -25,8 +35,23 @@ BC_KEYS = tuple(OBS_KEYS) + TARGET_KEYS
 
 
 def loss_weights(loss_cfg) -> dict[str, float]:
-    """{'action', 'waypoint', 'switch', 'value'} weights from the `loss` config (`*_coeff` keys)."""
-    return {name: float(loss_cfg[f"{name}_coeff"]) for name in ("action", "waypoint", "switch", "value")}
+    """{name: weight} for LOSS_TERMS from the `loss` config (`*_coeff` keys)."""
+    return {name: float(loss_cfg[f"{name}_coeff"]) for name in LOSS_TERMS}
+
+
+def prediction_errors(pred_agents: torch.Tensor, future_agents: torch.Tensor, mask: torch.Tensor):
+    """Per (sample, agent, horizon) Euclidean error [m] of the motion prediction and its validity.
+
+    pred_agents, future_agents [B, K, H, 2] (ego frame at t); mask [B, K, H] (the agent's logged future
+    at that horizon exists). Returns (dist [B, K, H], valid float [B, K, H])."""
+    dist = ((pred_agents - future_agents).pow(2).sum(-1) + 1e-6).sqrt()
+    return dist, mask.to(dist.dtype)
+
+
+def perception_loss(perc_bev: torch.Tensor, bev: torch.Tensor) -> torch.Tensor:
+    """L_perc: mean BCE of the perception logits [B, 2, H/4, W/4] on the current frame's occupied /
+    drivable share per BEV token (expertad.heads.perception_targets of the observation's BEV)."""
+    return F.binary_cross_entropy_with_logits(perc_bev, perception_targets(bev).to(perc_bev.dtype))
 
 
 def returns_to_go(reward: torch.Tensor, episode: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -75,7 +100,8 @@ def bc_loss(out: TensorDictBase, batch: TensorDictBase, weights: Mapping[str, fl
     """The BC loss of the module docstring; returns (total, parts) with parts detached for logging.
 
     The waypoint term is the mean Euclidean distance [m] over the (sample, horizon) pairs whose logged
-    future exists (`future_ego_mask`). The switch loss is used when the model writes routing outputs.
+    future exists (`future_ego_mask`); the prediction term the same over the (sample, agent, horizon)
+    triples of `future_agents_mask`. The switch loss is used when the model writes routing outputs.
     """
     ce = F.cross_entropy(out["logits"], batch["action"])
     dist = ((out["waypoints"] - batch["future_ego"]).pow(2).sum(-1) + 1e-6).sqrt()  # [B, H]
@@ -83,6 +109,17 @@ def bc_loss(out: TensorDictBase, batch: TensorDictBase, weights: Mapping[str, fl
     l2 = (dist * mask).sum() / mask.sum().clamp_min(1.0)
     total = weights["action"] * ce + weights["waypoint"] * l2
     parts = {"ce": ce.detach(), "l2": l2.detach()}
+    if "pred_agents" in out.keys():
+        dist, valid = prediction_errors(out["pred_agents"], batch["future_agents"], batch["future_agents_mask"])
+        pred = (dist * valid).sum() / valid.sum().clamp_min(1.0)  # L_pred [m]
+        parts["pred"] = pred.detach()
+        if weights.get("prediction", 0) > 0:
+            total = total + weights["prediction"] * pred
+    if "perc_bev" in out.keys():
+        perc = perception_loss(out["perc_bev"], batch["bev"])  # L_perc
+        parts["perc"] = perc.detach()
+        if weights.get("perception", 0) > 0:
+            total = total + weights["perception"] * perc
     if "router_probs" in out.keys():
         sw = switch_loss(out["router_probs"], out["expert_mask"])
         total = total + weights["switch"] * sw
