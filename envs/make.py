@@ -31,6 +31,7 @@ from torchrl.envs.gym_like import BaseInfoDictReader
 
 from envs.demonstrator import make_demonstrator
 from envs.events import LeadBrakeEvent
+from envs.fast_sim import accelerate
 from envs.observation import (
     ACCEL_CLIP,
     COMMAND_FOLLOW,
@@ -45,7 +46,7 @@ from envs.observation import (
     ObservationConfig,
 )
 from envs.scenarios import Scenario, get_scenario
-from envs.simulator import restore_vehicle_class_defaults
+from envs.simulator import restore_vehicle_class_defaults, scenario_defaults
 from envs.transforms import make_transforms
 from expertad.contract import ACTION_NAMES, NUM_ACTIONS, Action
 from expertad.errors import InputError
@@ -80,14 +81,33 @@ def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The highway-env config of `scenario` with `overrides` applied; InputError on unknown keys.
+def _expected_type(value: Any, default: Any) -> str | None:
+    """What an override `value` should be for a key whose default is `default` (None: it fits)."""
+    if default is None:
+        return None
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else "true or false"
+    if isinstance(default, (int, float)):
+        return None if isinstance(value, (int, float)) and not isinstance(value, bool) else "a number"
+    for kind, name in ((str, "a string"), (dict, "a mapping"), ((list, tuple), "a list")):
+        if isinstance(default, kind):
+            return None if isinstance(value, kind) else name
+    return None
 
+
+def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The highway-env config of `scenario` with `overrides` applied.
+
+    The one check of overrides (make_env, PPO's `env.overrides`, `expertad-eval-env --override`):
+    InputError on an unknown key (listing the valid ones) or on a value whose type differs from
+    the default's (`lanes_count='abc': expected a number (scenario 'highway' defaults to 3)`),
+    before highway-env sees it (its `configure` accepts anything and fails later, or never).
     Valid keys: the env class's `default_config()` keys, plus the keys the registry itself sets (e.g.
     `duration` for merge-v0 / two-way-v0, whose defaults lack it but whose episodes the wrapper truncates by it).
     """
     overrides = dict(overrides or {})
-    valid = sorted(set(default_config_keys(scenario.env_id)) | set(scenario.config))
+    defaults = scenario_defaults(scenario)
+    valid = sorted(defaults)
     unknown = sorted(k for k in overrides if k not in valid)
     if unknown:
         raise InputError(
@@ -97,6 +117,11 @@ def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None)
     if "observation" in overrides:
         raise InputError("the 'observation' config key cannot be overridden: it is built by envs.observation; "
                          "pass obs_config=ObservationConfig(...) instead")
+    for key, value in overrides.items():
+        expected = _expected_type(value, defaults[key])
+        if expected is not None:
+            raise InputError(f"{key}={value!r}: expected {expected} (scenario {scenario.name!r} "
+                             f"defaults to {defaults[key]!r})")
     config = _merge(scenario.full_config(), overrides)
     action = config.get("action", {})
     if action.get("type") != "DiscreteMetaAction" or not action.get("lateral", True) or not action.get("longitudinal", True):
@@ -105,15 +130,20 @@ def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None)
     return config
 
 
-def make_raw_env(name: str, overrides: dict[str, Any] | None = None) -> gym.Env:
-    """The bare highway-env env of a scenario (with the cheap observation); the benchmark's baseline."""
+def make_raw_env(name: str, overrides: dict[str, Any] | None = None, fast_sim: bool = True) -> gym.Env:
+    """The bare highway-env env of a scenario (with the cheap observation); the benchmark's baseline.
+
+    fast_sim: run the traffic on the accelerated step (`envs.fast_sim`, the same results as stock
+    highway-env; docs/simulator.md); False: stock highway-env.
+    """
     scenario = get_scenario(name)
     config = scenario_config(scenario, overrides)
     # The scenario's duration ends every episode (ScenarioWrapper truncates there). highway-env
     # registers two-way-v0 with max_episode_steps=15, which would cut a 20 s episode at 15 decisions:
     # the time limit is set to the duration instead.
     steps = math.ceil(float(config["duration"]) * float(config["policy_frequency"]))
-    return gym.make(scenario.env_id, config=config, disable_env_checker=True, max_episode_steps=steps)
+    env = gym.make(scenario.env_id, config=config, disable_env_checker=True, max_episode_steps=steps)
+    return accelerate(env) if fast_sim else env
 
 
 # ---------------------------------------------------------------------------------------------- wrapper
@@ -389,6 +419,7 @@ def make_env(
     expert_labels: bool = False,
     demonstrator: Any = "rule",
     obs_config: ObservationConfig | dict[str, Any] | None = None,
+    fast_sim: bool = True,
     **kw: Any,
 ) -> TransformedEnv:
     """Scenario `name` as a TorchRL env (docs/CONTRACTS.md keys).
@@ -400,13 +431,14 @@ def make_env(
     demonstrator: the kind passed to `envs.demonstrator.make_demonstrator`, or an object with
         `reset()` and `act(env_unwrapped) -> int`.
     obs_config: `ObservationConfig` or a dict of its fields.
+    fast_sim: the accelerated traffic step (same results, docs/simulator.md); False: stock highway-env.
     kw: forwarded to torchrl's `GymWrapper` (e.g. `device`).
     """
     scenario = get_scenario(name)
     if isinstance(obs_config, dict):
         obs_config = ObservationConfig(**obs_config)
     obs_config = obs_config or ObservationConfig()
-    raw = make_raw_env(name, overrides)
+    raw = make_raw_env(name, overrides, fast_sim=fast_sim)
     demo = _make_demonstrator(name, demonstrator, seed) if expert_labels else None
     wrapped = ScenarioWrapper(raw, scenario, obs_config, demonstrator=demo)
     base = GymWrapper(wrapped, categorical_action_encoding=True, **kw)
@@ -417,10 +449,10 @@ def make_env(
     return env
 
 
-def env_factory(name: str, **kwargs: Any) -> TransformedEnv:
+def env_factory(name: str, fast_sim: bool = True, **kwargs: Any) -> TransformedEnv:
     """Worker-side factory for multi-process collectors: one torch thread, then `make_env`.
 
     Use `functools.partial(env_factory, name, seed=..., ...)` (picklable).
     """
     torch.set_num_threads(1)
-    return make_env(name, **kwargs)
+    return make_env(name, fast_sim=fast_sim, **kwargs)

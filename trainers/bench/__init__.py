@@ -9,11 +9,15 @@ from __future__ import annotations
 import importlib
 import sys
 
+from envs.exits import run_interruptible
+from expertad.errors import EXIT_BAD_INPUT, InputError
+
 SUBCOMMANDS = {
     "env": "observation overhead vs raw env.step per scenario, 2-worker collector scaling",
     "latency": "Expert-ADS vs all-experts dense vs DenseADS: latency, GFLOPs, params",
     "collect": "dataset collection speed with 1 vs 2 workers",
     "throughput": "PPO training frames/s vs raw env.step, 1 vs 2 workers (and SB3 if installed)",
+    "sim": "stock vs accelerated (fast_sim) highway-env step time per scenario, interleaved",
 }
 
 
@@ -30,7 +34,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     # Imported on demand: each subcommand pulls in different heavy modules (torchrl, highway-env, SB3).
     module = importlib.import_module(f"trainers.bench.{name}")
-    return int(module.main(rest) or 0)
+    prog = f"expertad-bench {name}"
+
+    def body() -> int:
+        try:
+            return int(module.main(rest) or 0)
+        except InputError as err:  # a bad option value reaching the trainer's config check
+            print(f"{prog}: error: {' '.join(str(err).split())}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+
+    # Ctrl-C / SIGTERM: collectors and envs shut down in `finally`, exit 130 / 143
+    return run_interruptible(body, prog)
 
 
 if __name__ == "__main__":
