@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import sys
+import threading
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,7 @@ from tqdm import tqdm
 
 from envs.dataset import prepare_out, write_dataset
 from envs.demonstrator_policy import DemonstratorPolicy
+from envs.exits import run_interruptible
 from envs.make import make_env
 from envs.scenarios import SCENARIOS, get_scenario
 from expertad.errors import EXIT_BAD_INPUT, InputError
@@ -93,13 +95,27 @@ def dispatch_order(jobs: list[tuple[str, int, str]]) -> list[int]:
     return order
 
 
+def abandon_pool(pool: Any, wait_s: float = 5.0) -> None:
+    """Stop a multiprocessing Pool without waiting on it. `Pool.terminate()` (and `join()`) join
+    its result-handler thread, which blocks forever when a worker died in the middle of sending an
+    episode (a partial message left on the result pipe): Ctrl-C to the process group did that,
+    and expertad-collect hung. The workers are killed first, then terminate runs in a daemon
+    thread that gets `wait_s` seconds."""
+    for proc in list(getattr(pool, "_pool", None) or ()):  # Pool's worker processes (no public accessor)
+        proc.kill()
+    stopper = threading.Thread(target=pool.terminate, name="pool-terminate", daemon=True)
+    stopper.start()
+    stopper.join(timeout=wait_s)
+
+
 def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool = True, pool: Any = None) -> list:
     """Run (scenario, seed, demonstrator) episode jobs; returns [(scenario, seed, td)] in the order of
     `jobs`, whatever the number of workers. With workers > 1 (a spawned Pool, created here unless
     `pool` is given) the jobs go out one at a time, interleaved over the scenarios (`dispatch_order`),
     to whichever worker is free."""
     done: dict[int, tuple[str, int, TensorDictBase]] = {}
-    bar = tqdm(total=len(jobs), desc="collect", unit="ep", disable=not progress)
+    bar = tqdm(total=len(jobs), desc="collect", unit="ep",
+               disable=None if progress else True)  # None: no bar unless stderr is a terminal (log files)
     tasks = [(i, *jobs[i]) for i in dispatch_order(jobs)]
     try:
         if workers == 1 and pool is None:
@@ -114,8 +130,9 @@ def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool =
                 done[index] = (scenario, seed, unpack_episode(packed))
                 bar.update()
         except BaseException:
-            if own:
-                pool.terminate()  # an error or Ctrl-C: do not wait for the episodes still queued
+            if own:  # an error or Ctrl-C: do not wait for the episodes still queued
+                abandon_pool(pool)
+                own = False  # nothing left to close or join
             raise
         finally:
             if own:
@@ -166,16 +183,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--demonstrator", choices=("rule", "lookahead"), default="rule")
     ap.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
     args = ap.parse_args(argv)
-    try:
-        m = collect(args.scenario.split(","), args.episodes, args.seed, args.out, workers=args.workers,
-                    demonstrator=args.demonstrator, force=args.force)
-    except InputError as e:
-        print(f"expertad-collect: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    s = m["stats"]["overall"]
-    print(f"wrote {args.out}: {m['episodes']} episodes, {m['transitions']} transitions, "
-          f"collision rate {s['collision_rate']:.1%}, mean return {s['mean_return']:.2f}, mean speed {s['mean_speed']:.1f} m/s")
-    return 0
+    def body() -> int:
+        try:
+            m = collect(args.scenario.split(","), args.episodes, args.seed, args.out, workers=args.workers,
+                        demonstrator=args.demonstrator, force=args.force)
+        except InputError as e:
+            print(f"expertad-collect: {e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        s = m["stats"]["overall"]
+        print(f"wrote {args.out}: {m['episodes']} episodes, {m['transitions']} transitions, "
+              f"collision rate {s['collision_rate']:.1%}, mean return {s['mean_return']:.2f}, mean speed {s['mean_speed']:.1f} m/s")
+        return 0
+
+    # Ctrl-C / SIGTERM: run_jobs terminates the pool, nothing is written; exit 130 / 143
+    return run_interruptible(body, "expertad-collect")
+
 
 
 if __name__ == "__main__":

@@ -24,9 +24,10 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 import torch
+from gymnasium import spaces
 from tensordict import TensorDict, TensorDictBase
 
-from expertad.contract import key_name
+from expertad.contract import NUM_ACTIONS, key_name
 from expertad.errors import InputError
 
 SCHEMA_VERSION = 1
@@ -290,3 +291,121 @@ def load_dataset(
         train_episodes=sorted(int(i) for i in perm[n_val:]),
         val_episodes=sorted(int(i) for i in val_ids),
     )
+
+
+# ---------------------------------------------------------------------------------------------- Minari
+# Minari (Farama's offline-RL format) stores an episode as observations [T+1] (the reset
+# observation, then the one after every step), actions / rewards / terminations / truncations [T],
+# and infos [T+1] (the reset info, then every step's). Our TED transition t holds the observation
+# and facts of step t at the root and those of t+1 under "next"; the mapping is:
+#   observation keys / facts (keys at the root and under "next"): root[0..T-1] + next[T-1]  -> [T+1]
+#   ("next", "reward") -> rewards, ("next", "terminated") -> terminations, ("next", "truncated") ->
+#   truncations, action -> actions;
+#   other per-transition fields (expert_action; next-only: env_reward, collision_penalty, done, ...):
+#   infos["step"][key] / infos["next"][key] [T+1], with the step's value at index t ("step") or
+#   t+1 ("next"), the unused end padded with a copy of its neighbour.
+# The BC targets and `episode` ids are not exported: import recomputes them (write_dataset).
+MINARI_OBSERVATION_KEYS = ("bev", "agents", "map", "ego", "nav")
+_NOT_EXPORTED = ("episode", "future_ego", "future_ego_mask", "future_agents", "future_agents_mask")
+
+
+def _minari():
+    # Imported here: minari is an optional extra (.[minari]) that only these two functions need.
+    try:
+        import minari
+        from minari.data_collector import EpisodeBuffer
+    except ImportError as err:
+        raise DatasetError(f"Minari import/export needs the minari package with h5py "
+                           f"(pip install -e '.[minari]'): {err}") from None
+    return minari, EpisodeBuffer
+
+
+def _episodes(data: TensorDictBase) -> list[TensorDictBase]:
+    ids = data.get("episode")
+    return [data[ids == i] for i in torch.unique(ids)]
+
+
+def _nested_numpy(td: TensorDictBase) -> dict[str, Any]:
+    return {k: _nested_numpy(v) if isinstance(v, TensorDictBase) else v.numpy() for k, v in td.items()}
+
+
+def export_minari(path: str | os.PathLike, dataset_id: str, *, author: str | None = None,
+                  description: str | None = None):
+    """Write the dataset at `path` as the local Minari dataset `dataset_id` (under
+    $MINARI_DATASETS_PATH, default ~/.minari/datasets); returns the MinariDataset."""
+    minari, EpisodeBuffer = _minari()
+    ds = load_dataset(path, val_fraction=0.0)
+    manifest = ds.manifest
+    buffers = []
+    for i, ep in enumerate(_episodes(ds.train)):
+        nxt = ep.get("next")
+        root_keys = {k for k in ep.keys() if k not in ("next", *_NOT_EXPORTED)}
+        state = sorted(k for k in root_keys if k in nxt.keys())  # observation keys and facts
+        obs = torch.cat([ep.select(*MINARI_OBSERVATION_KEYS), nxt.select(*MINARI_OBSERVATION_KEYS)[-1:]])
+        infos = {k: torch.cat([ep.get(k), nxt.get(k)[-1:]]).numpy() for k in state if k not in MINARI_OBSERVATION_KEYS}
+        infos["step"] = {k: torch.cat([ep.get(k), ep.get(k)[-1:]]).numpy()  # per-step, at t
+                         for k in sorted(root_keys - set(state) - {"action"})}
+        infos["next"] = {k: torch.cat([nxt.get(k)[:1], nxt.get(k)]).numpy()  # at t+1
+                         for k in sorted(set(nxt.keys()) - set(state) - {"reward", "terminated", "truncated"})}
+        seed = None
+        index = manifest.get("episode_index")
+        if index and i < len(index):
+            seed = index[i].get("seed")
+        buffers.append(EpisodeBuffer(
+            id=i, seed=seed, observations=_nested_numpy(obs.to_tensordict()),
+            actions=ep.get("action").numpy(), rewards=nxt.get("reward").reshape(-1).numpy(),
+            terminations=nxt.get("terminated").reshape(-1).numpy(),
+            truncations=nxt.get("truncated").reshape(-1).numpy(), infos=infos))
+    return minari.create_dataset_from_buffers(
+        dataset_id, buffers, observation_space=_space_of(ds.train.select(*MINARI_OBSERVATION_KEYS)), action_space=spaces.Discrete(NUM_ACTIONS),
+        algorithm_name=str(manifest.get("demonstrator", "unknown")), author=author,
+        description=description or f"expertad dataset {Path(path).name}: {manifest['episodes']} episodes",
+        data_format="hdf5")
+
+
+def _space_of(td: TensorDictBase) -> spaces.Dict:
+    """A gymnasium Dict space matching the observation fields of `td` (unbounded float32 boxes)."""
+    return spaces.Dict({k: _space_of(v) if isinstance(v, TensorDictBase) else
+                        spaces.Box(-np.inf, np.inf, shape=tuple(v.shape[1:]), dtype=np.float32)
+                        for k, v in td.items()})
+
+
+def import_minari(dataset_id: str, out: str | os.PathLike, *, force: bool = False,
+                  manifest: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Write the local Minari dataset `dataset_id` (exported by export_minari, or any Minari
+    dataset with our observation dict and facts in its infos) as an expertad dataset at `out`."""
+    minari, _ = _minari()
+    try:
+        mds = minari.load_dataset(dataset_id)
+    except Exception as err:  # noqa: BLE001 - minari raises plain errors for unknown / broken ids
+        raise DatasetError(f"cannot load Minari dataset {dataset_id!r}: {err}") from None
+    episodes = []
+    for ep in mds.iterate_episodes():
+        T = len(ep.actions)
+        obs = TensorDict(_as_tensors(ep.observations), batch_size=[T + 1])
+        td = obs[:-1].clone()
+        nxt = obs[1:].clone()
+        infos = dict(ep.infos or {})
+        for k, v in infos.pop("step", {}).items():
+            td.set(k, torch.as_tensor(np.asarray(v))[:-1])
+        for k, v in infos.pop("next", {}).items():
+            nxt.set(k, torch.as_tensor(np.asarray(v))[1:])
+        for k, v in infos.items():
+            v = torch.as_tensor(np.asarray(v))
+            td.set(k, v[:-1])
+            nxt.set(k, v[1:])
+        td.set("action", torch.as_tensor(np.asarray(ep.actions)))
+        nxt.set("reward", torch.as_tensor(np.asarray(ep.rewards), dtype=torch.float32).reshape(T, 1))
+        nxt.set("terminated", torch.as_tensor(np.asarray(ep.terminations)).reshape(T, 1))
+        nxt.set("truncated", torch.as_tensor(np.asarray(ep.truncations)).reshape(T, 1))
+        if "done" not in nxt.keys():
+            nxt.set("done", nxt.get("terminated") | nxt.get("truncated"))
+        td.set("next", nxt)
+        episodes.append(td)
+    return write_dataset(out, episodes, {"minari_dataset_id": dataset_id, **dict(manifest or {})}, force=force)
+
+
+def _as_tensors(tree: Any) -> Any:
+    if isinstance(tree, dict):
+        return {k: _as_tensors(v) for k, v in tree.items()}
+    return torch.as_tensor(np.asarray(tree))

@@ -16,11 +16,12 @@ from typing import Any, Mapping
 from torch import nn
 
 from expertad.contract import DENSE_OUT_KEYS, EXPERT_OUT_KEYS, OBS_KEYS, ROUTING_KEYS, key_name
-from policies.actor_critic import ModelCore, check_obs_shapes, make_actor_critic_from_shapes, obs_shapes_from_spec
+from policies.actor_critic import ACTOR_VALUE_KEY, ModelCore, check_obs_shapes, make_actor_critic_from_shapes, obs_shapes_from_spec
 from policies.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from policies.models import build_model, model_config, obs_shapes_of_config
 
 __all__ = [
+    "ACTOR_VALUE_KEY",
     "OBS_KEYS",
     "EXPERT_OUT_KEYS",
     "DENSE_OUT_KEYS",

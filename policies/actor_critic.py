@@ -6,14 +6,19 @@ Design (why it looks like this):
   `state_value` and, for Expert-ADS, the routing outputs. `ModelCore` is a thin tensor-level shell
   that flattens any leading batch dims (a single env gives batch [], a collector [N], a replay
   batch [B, T]), runs the model once and returns every output.
-- The **actor** is a `ProbabilisticActor` whose inner `TensorDictModule` writes *all* those outputs,
-  `state_value` included, then samples `action` (categorical index) from a `MaskedCategorical`
-  driven by `action_mask` and writes `action_log_prob`. So one actor call leaves the value in the
-  TensorDict too: a PPO loop that runs the actor on a batch already has `state_value` with its
-  graph, and can use it instead of calling the critic (one trunk pass per update).
-- The **critic** is a `ValueOperator` over the *same* `ModelCore` (shared parameters, not a copy)
-  that writes only `state_value`; it exists for code that wants a standalone value function
-  (torchrl's GAE / ClipPPOLoss call it separately, which costs a second trunk pass).
+- The **actor** is a `ProbabilisticActor` of three modules: `actor[0]`, a `TensorDictModule` that
+  writes *all* those outputs under their contract names (expertad/contract.py, `state_value`
+  included: BC and open-loop validation call `actor[0]` for the model outputs); `actor[1]`, which
+  files the value under `ACTOR_VALUE_KEY` ("actor_state_value"); then the distribution module,
+  which samples `action` (categorical index) from a `MaskedCategorical` driven by `action_mask` and
+  writes `action_log_prob`. So one actor call leaves the value in the TensorDict too, with its
+  graph: the project's PPO loss reads it instead of calling the critic (one trunk pass per update,
+  trainers/objectives/ppo.py `value_from_actor_output`).
+- The actor never leaves `state_value` at the root. That key belongs to the **critic**, a
+  `ValueOperator` over the *same* `ModelCore` (shared parameters, not a copy) that writes only
+  `state_value`. Stock TorchRL components rely on it: `GAE(value_network=critic)` selects
+  `state_value` at the root and in `next` and stacks the two, which fails if only the root has it
+  (tests/test_torchrl_interop.py runs the stock recipe). The critic costs a second trunk pass.
 
 Both are plain picklable modules, so they work inside `Collector` and `MultiSyncCollector`.
 """
@@ -23,19 +28,26 @@ from __future__ import annotations
 from typing import Any, Mapping, Sequence
 
 import torch
-from tensordict import TensorDict
-from tensordict.nn import InteractionType, TensorDictModule
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import InteractionType, TensorDictModule, TensorDictModuleBase
 from torch import nn
-from torchrl.modules import MaskedCategorical, ProbabilisticActor, ValueOperator
+from torchrl.data import Composite
+from torchrl.modules import (MaskedCategorical, ProbabilisticActor, SafeProbabilisticModule,
+                             SafeProbabilisticTensorDictSequential, ValueOperator)
 
 from expertad.contract import DENSE_OUT_KEYS, EXPERT_OUT_KEYS, OBS_KEYS, ROUTING_KEYS, key_name
 
 __all__ = [
+    "ACTOR_VALUE_KEY",
     "ModelCore",
     "obs_shapes_from_spec",
     "check_obs_shapes",
     "make_actor_critic_from_shapes",
 ]
+
+# Where the actor files the value of its one model pass (never `state_value`: see the module docstring).
+ACTOR_VALUE_KEY = "actor_state_value"
+
 
 def obs_shapes_from_spec(observation_spec) -> dict:
     """Per-sample shape of every model input in an env's observation_spec (batch dims stripped)."""
@@ -113,6 +125,39 @@ class _ValueOf(nn.Module):
         return self.core(*obs)[self.index]
 
 
+class _FileValue(TensorDictModuleBase):
+    """Moves the model's `state_value` to ACTOR_VALUE_KEY inside the actor (actor[1])."""
+
+    def __init__(self, source: str = "state_value", target: str = ACTOR_VALUE_KEY):
+        super().__init__()
+        self.in_keys, self.out_keys = [source], [target]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set(self.out_keys[0], tensordict.pop(self.in_keys[0]))
+        return tensordict
+
+
+class ExpertActor(ProbabilisticActor):
+    """A ProbabilisticActor (masked categorical over the 5 actions) with the model module first
+    (actor[0], every model output), `_FileValue` second, the distribution module last."""
+
+    def __init__(self, module: TensorDictModule, action_spec=None):
+        spec = Composite(action=action_spec) if action_spec is not None else None
+        dist = SafeProbabilisticModule(
+            in_keys={"logits": "logits", "mask": "action_mask"},
+            out_keys=["action"],
+            spec=spec,
+            distribution_class=MaskedCategorical,
+            return_log_prob=True,
+            log_prob_key="action_log_prob",
+            default_interaction_type=InteractionType.DETERMINISTIC,
+        )
+        # ProbabilisticActor.__init__ takes exactly (module, distribution); the sequence it builds
+        # takes any modules before the distribution.
+        SafeProbabilisticTensorDictSequential.__init__(self, module, _FileValue(), dist)
+        self._out_keys_apparent = [k for k in self._out_keys if k != "state_value"]  # what the actor leaves
+
+
 def make_actor_critic_from_shapes(
     model: nn.Module, model_kind: str, obs_shapes: Mapping, action_spec=None
 ) -> tuple[ProbabilisticActor, ValueOperator]:
@@ -120,15 +165,6 @@ def make_actor_critic_from_shapes(
     out_keys = EXPERT_OUT_KEYS if model_kind == "expert" else DENSE_OUT_KEYS
     core = ModelCore(model, obs_shapes, out_keys)
     module = TensorDictModule(core, in_keys=list(OBS_KEYS), out_keys=list(out_keys))
-    actor = ProbabilisticActor(
-        module,
-        in_keys={"logits": "logits", "mask": "action_mask"},
-        out_keys=["action"],
-        spec=action_spec,
-        distribution_class=MaskedCategorical,
-        return_log_prob=True,
-        log_prob_key="action_log_prob",
-        default_interaction_type=InteractionType.DETERMINISTIC,
-    )
+    actor = ExpertActor(module, action_spec)
     critic = ValueOperator(_ValueOf(core), in_keys=list(OBS_KEYS), out_keys=["state_value"])
     return actor, critic

@@ -12,6 +12,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import MaskedCategorical
 
 from policies import (
+    ACTOR_VALUE_KEY,
     DENSE_OUT_KEYS,
     EXPERT_OUT_KEYS,
     ROUTING_KEYS,
@@ -57,7 +58,10 @@ def test_actor_writes_action_log_prob_value_and_routing(kind, batch):
     assert out["action_log_prob"].shape == torch.Size(batch)
     assert out["logits"].shape == torch.Size([*batch, 5])
     assert out["waypoints"].shape == torch.Size([*batch, 3, 2])
-    assert out["state_value"].shape == torch.Size([*batch, 1])
+    # the value of the same pass, under the actor's key: `state_value` is the critic's (stock GAE)
+    assert "state_value" not in out.keys() and "state_value" not in actor.out_keys
+    assert out[ACTOR_VALUE_KEY].shape == torch.Size([*batch, 1])
+    assert actor[0](td.clone())["state_value"].shape == torch.Size([*batch, 1])  # actor[0]: the model outputs
     for key in ROUTING_KEYS:
         assert (key in out.keys()) == (kind == "expert")
     if kind == "expert":
@@ -69,7 +73,7 @@ def test_actor_writes_action_log_prob_value_and_routing(kind, batch):
     torch.testing.assert_close(out["action_log_prob"], dist.log_prob(out["action"]))
     # the critic shares the model and gives the actor's value
     assert model_of(critic) is model_of(actor)
-    torch.testing.assert_close(critic(td.clone())["state_value"], out["state_value"])
+    torch.testing.assert_close(critic(td.clone())["state_value"], out[ACTOR_VALUE_KEY])
 
 
 def test_sampling_respects_the_action_mask(expert):
@@ -117,6 +121,10 @@ def test_checkpoint_errors(tmp_path):
     torch.save({"format": "expertad-checkpoint", "schema_version": 99, "tensors": {}, "meta": "{}"}, tmp_path / "v.pt")
     with pytest.raises(CheckpointError, match="schema_version=99"):
         load_checkpoint(tmp_path / "v.pt")
+    # a file of the previous schema (before the prediction / perception heads) names both versions
+    torch.save({"format": "expertad-checkpoint", "schema_version": 1, "tensors": {}, "meta": "{}"}, tmp_path / "v.pt")
+    with pytest.raises(CheckpointError, match="schema_version=1, this code reads schema_version=2"):
+        load_checkpoint(tmp_path / "v.pt")
     torch.save({"weights": torch.ones(2)}, tmp_path / "other.pt")
     with pytest.raises(CheckpointError, match="not an expertad checkpoint"):
         load_checkpoint(tmp_path / "other.pt")
@@ -163,11 +171,12 @@ def test_make_actor_critic_from_env_rollout(highway_env, tmp_path):
     actor.eval()
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         roll = highway_env.rollout(3, actor)
-    assert set(EXPERT_OUT_KEYS) <= set(roll.keys())
+    assert set(EXPERT_OUT_KEYS) - {"state_value"} | {ACTOR_VALUE_KEY} <= set(roll.keys())
+    assert "state_value" not in roll.keys()
     assert roll["action_mask"].gather(-1, roll["action"][:, None]).all()
     path = save_policy(tmp_path / "p.pt", actor, kind="ppo")
     actor2, _, _ = load_policy(path, highway_env)
-    td = roll[:2].exclude(*EXPERT_OUT_KEYS, "action", "action_log_prob", "next")
+    td = roll[:2].exclude(*EXPERT_OUT_KEYS, ACTOR_VALUE_KEY, "action", "action_log_prob", "next")
     assert torch.equal(actor2(td.clone())["action"], actor(td.clone())["action"])
 
 
@@ -188,7 +197,7 @@ def test_dense_from_env_has_no_routing_keys(highway_env):
     actor, _ = make_actor_critic(highway_env, {**TINY, "kind": "dense"})
     with torch.no_grad():
         out = actor(highway_env.reset())
-    assert set(DENSE_OUT_KEYS) <= set(out.keys()) and not set(ROUTING_KEYS) & set(out.keys())
+    assert set(DENSE_OUT_KEYS) - {"state_value"} | {ACTOR_VALUE_KEY} <= set(out.keys()) and not set(ROUTING_KEYS) & set(out.keys())
 
 
 def test_multisync_collector_two_workers():
@@ -210,5 +219,5 @@ def test_multisync_collector_two_workers():
         collector.shutdown()
     data = batches[0]
     assert data.numel() == 8
-    assert {"action", "action_log_prob", "state_value", "expert_mask"} <= set(data.keys())
+    assert {"action", "action_log_prob", ACTOR_VALUE_KEY, "expert_mask"} <= set(data.keys())
     assert data["action_mask"].gather(-1, data["action"].unsqueeze(-1)).all()

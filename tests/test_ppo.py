@@ -9,6 +9,7 @@ from tensordict.nn import InteractionType, TensorDictModule
 from torch import nn
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
+from policies import ACTOR_VALUE_KEY
 from trainers.objectives.ppo import ExpertPPOLoss, categorical_kl, total_loss, value_from_actor_output
 
 N_EXPERTS, TOP_K, N_ACTIONS, OBS = 4, 2, 5, 6
@@ -39,7 +40,7 @@ def make_tiny_actor():
     module = TensorDictModule(
         TinyRouted(),
         in_keys=["obs", "action_mask"],
-        out_keys=["logits", "state_value", "router_probs", "expert_mask"],
+        out_keys=["logits", ACTOR_VALUE_KEY, "router_probs", "expert_mask"],
     )
     return ProbabilisticActor(
         module,
@@ -208,7 +209,7 @@ def test_two_iterations_end_to_end(tmp_path):
     assert best_meta["counters"]["frames"] == 2 * FPB
     metrics = summary["last_metrics"]
     for key in ("train/approx_kl", "train/clip_fraction", "train/explained_variance", "train/entropy",
-                "train/switch_loss", "train/routing_entropy", "train/expert_load_0", "train/kl_bc",
+                "train/switch", "train/loss", "train/routing_entropy", "train/expert_load_0", "train/kl_bc",
                 "train/env_reward_per_step", "train/collision_penalty_per_step", "time/fps", "eval/driving_score"):
         assert key in metrics, key
     scalars = tmp_path / "run" / "logs" / "ppo_finetune" / "scalars"

@@ -25,9 +25,9 @@ from typing import Any
 import torch
 import yaml
 
+from envs.exits import run_interruptible
 from envs.make import scenario_config
 from envs.scenarios import SCENARIOS, get_scenario
-from envs.simulator import scenario_defaults
 from expertad.contract import SKILL_GROUPS
 from expertad.errors import EXIT_BAD_INPUT, InputError
 from trainers.evaluation.plots import write_plots
@@ -61,36 +61,15 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
-def _type_problem(value: Any, default: Any) -> str | None:
-    """What is wrong with an override `value` for a key whose default is `default` (None: nothing)."""
-    if default is None:
-        return None
-    if isinstance(default, bool):
-        return None if isinstance(value, bool) else "true or false"
-    if isinstance(default, (int, float)):
-        return None if isinstance(value, (int, float)) and not isinstance(value, bool) else "a number"
-    for kind, name in ((str, "a string"), (dict, "a mapping"), ((list, tuple), "a list")):
-        if isinstance(default, kind):
-            return None if isinstance(value, kind) else name
-    return None
-
-
 def check_overrides(scenarios: Sequence[str], overrides: dict[str, Any]) -> None:
-    """The overrides must be valid for every selected scenario, run up front: the keys by make_env's
-    own check, the values by their type against the scenario's default (`lanes_count=abc` fails here,
-    not inside highway-env after the first episodes ran)."""
+    """The overrides must be valid for every selected scenario, checked up front by the one check
+    every env path shares (`envs.make.scenario_config`: keys, and values by their type against the
+    scenario's default), so `lanes_count=abc` fails here, not inside highway-env after episodes ran."""
     for name in scenarios:
-        scenario = get_scenario(name)
         try:
-            scenario_config(scenario, overrides)
+            scenario_config(get_scenario(name), overrides)
         except InputError as err:
-            raise EvalInputError(f"--override: {one_line(str(err))}") from None
-        defaults = scenario_defaults(scenario)
-        for key, value in overrides.items():
-            expected = _type_problem(value, defaults.get(key))
-            if expected is not None:
-                raise EvalInputError(f"--override {key}={value!r}: expected {expected} (scenario {name!r} "
-                                     f"defaults to {defaults[key]!r})")
+            raise EvalInputError(f"--override {one_line(str(err))}") from None
 
 
 def parse_scenarios(text: str | None) -> list[str]:
@@ -188,14 +167,15 @@ def _unique_labels(paths: Sequence[str]) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        return _main(args)
-    except InputError as err:
-        print(f"{PROG}: {one_line(str(err))}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
+
+    def body() -> int:
+        try:
+            return _main(args)
+        except InputError as err:
+            print(f"{PROG}: {one_line(str(err))}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+
+    return run_interruptible(body, PROG)  # Ctrl-C / SIGTERM: pools and envs shut down in `finally`, 130 / 143
 
 
 def _main(args) -> int:

@@ -26,7 +26,6 @@ as it was.
 
 from __future__ import annotations
 
-import signal
 import sys
 from pathlib import Path
 
@@ -40,16 +39,10 @@ from trainers.common.cli import run_trainer  # noqa: E402
 from trainers.rl.loop import train_ppo as train  # noqa: E402  (tests and users call ppo_finetune.train)
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def _before(cfg: DictConfig) -> None:
     torch.set_num_threads(int(cfg.num_threads or 1))
-    # Ctrl-C (and SIGTERM from a job scheduler, or SIGINT where a shell started us ignoring it)
-    # stop the loop the same way: a final last.pt, then exit.
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    # Ctrl-C and SIGTERM (a job scheduler) stop the loop the same way: a final last.pt, then exit
+    # 130 / 143 (trainers/common/cli.py installs the handlers for every trainer).
 
 
 def _report(cfg: DictConfig) -> None:

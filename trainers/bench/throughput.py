@@ -46,6 +46,7 @@ from envs.make import make_raw_env, scenario_config
 from envs.scenarios import get_scenario
 from policies import make_actor_critic, model_of
 from trainers.common.cli import compose_config
+from trainers.config import plain_config
 from trainers.rl.loop import train_ppo
 
 LIGHT_MODEL = ["model.d_model=32", "model.heads=2", "model.tau=16", "model.planner_hidden=64", "model.bev_hidden=8"]
@@ -70,12 +71,13 @@ def raw_env_rate(scenario: str, steps: int, seed: int) -> float:
 def torchrl_env_rate(scenario: str, steps: int, seed: int) -> float:
     torch.manual_seed(seed)
     env = make_env(scenario, seed=seed)
-    env.rollout(3, break_when_any_done=False)  # warm-up
-    t0 = time.perf_counter()
-    env.rollout(steps, break_when_any_done=False)
-    rate = steps / (time.perf_counter() - t0)
-    env.close()
-    return rate
+    try:
+        env.rollout(3, break_when_any_done=False)  # warm-up
+        t0 = time.perf_counter()
+        env.rollout(steps, break_when_any_done=False)
+        return steps / (time.perf_counter() - t0)
+    finally:
+        env.close()
 
 
 def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:

@@ -2,6 +2,9 @@
 
     run_trainer(train_fn, config_name="bc", trainer="bc", prog="bc.py")
 
+Ctrl-C and SIGTERM raise KeyboardInterrupt (envs/exits.py): the trainer writes last.pt, its
+collectors and envs shut down in `finally`, and the process exits 130 (SIGINT) or 143 (SIGTERM).
+
 Before Hydra runs: an old (renamed) key on the command line, or an override Hydra cannot apply
 (an unknown key, a value of the wrong type), is reported in one line and exits 2. During the run,
 an `expertad.errors.InputError` (bad config value, missing or wrong file) does the same. Any other
@@ -22,6 +25,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
+from envs.exits import run_interruptible, signals_seen
 from expertad.errors import EXIT_BAD_INPUT, InputError
 from trainers.config.renames import renamed_key_problems
 from trainers.config.schema import register_schemas
@@ -83,9 +87,28 @@ def run_trainer(train_fn: Callable[[DictConfig], Any], *, config_name: str, trai
 
     def main() -> Any:
         _precheck(sys.argv[1:], config_name, trainer, prog)
-        return _hydra_main()
+        result: list[Any] = []
+        # A KeyboardInterrupt before (or outside) the trainer's own Ctrl-C handling, or an error a
+        # signal caused (Hydra reports it and exits 1), ends with the signal's status too.
+        status = run_interruptible(lambda: _exit_status(lambda: result.append(_hydra_main())), prog)
+        if status:
+            raise SystemExit(status)
+        return result[0] if result else None
 
     return main
+
+
+def _exit_status(fn: Callable[[], Any]) -> int:
+    """0 after `fn()`; its SystemExit status; 128 + the signal number if a signal arrived meanwhile
+    (the trainer checkpointed and returned, or Hydra turned the interrupt's fallout into exit 1)."""
+    try:
+        fn()
+        code = 0
+    except SystemExit as err:
+        code = err.code if isinstance(err.code, int) else (0 if err.code is None else 1)
+    if code == EXIT_BAD_INPUT:
+        return code
+    return signals_seen().exit_status or code
 
 
 def resolve_run_dir(cfg: DictConfig) -> Path:

@@ -94,12 +94,21 @@ def run_all(tasks: Sequence[EpisodeTask], workers: int, progress: bool = True, t
                 bar.update(1)
         else:
             ctx = get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                                     initargs=(threads,)) as pool:
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                       initargs=(threads,))
+            try:
                 futures = {pool.submit(_run_task, task): i for i, task in enumerate(tasks)}
                 for future in as_completed(futures):
                     results[futures[future]] = EpisodeRecord.from_dict(future.result())
                     bar.update(1)
+            except BaseException:
+                # An error, Ctrl-C or SIGTERM: `with pool` would wait for every queued episode.
+                # Python 3.11's executor has no public terminate (3.14's terminate_workers).
+                for process in list((pool._processes or {}).values()):
+                    process.terminate()
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+            pool.shutdown()
     finally:
         bar.close()
     return [results[i] for i in range(len(tasks))]

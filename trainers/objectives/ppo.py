@@ -26,6 +26,7 @@ from torch import nn
 from torchrl.objectives import ClipPPOLoss
 
 from expertad.functional import switch_loss
+from policies import ACTOR_VALUE_KEY
 
 __all__ = ["ExpertPPOLoss", "value_from_actor_output", "categorical_kl", "routing_statistics", "total_loss"]
 
@@ -53,16 +54,17 @@ def routing_statistics(router_probs: torch.Tensor, expert_mask: torch.Tensor) ->
     return {"expert_load": load, "routing_entropy": entropy, "dead_experts": (load == 0).sum().to(probs.dtype)}
 
 
-def value_from_actor_output(value_key: str = "state_value") -> TensorDictModule:
+def value_from_actor_output(actor_value_key: str = ACTOR_VALUE_KEY, value_key: str = "state_value") -> TensorDictModule:
     """A "critic" for ClipPPOLoss that reads the value the actor already wrote.
 
-    Our actor's model computes `state_value` in the same forward as the logits (policies/
-    actor_critic.py), and ClipPPOLoss runs the actor before the critic on the same tensordict, so
-    the value is there with its graph. Passing this instead of the standalone critic saves one
-    trunk pass per minibatch. Do not combine with `clip_value` (the "old" value in the batch is
+    Our actor's model computes the value in the same forward as the logits and files it under
+    `ACTOR_VALUE_KEY` (policies/actor_critic.py); ClipPPOLoss runs the actor before the critic on
+    the same tensordict, so the value is there with its graph, and this module hands it to the
+    critic loss as `state_value`. Passing this instead of the standalone critic saves one trunk
+    pass per minibatch. Do not combine with `clip_value` (the "old" value in the batch is
     overwritten by the actor's fresh one before the critic loss reads it).
     """
-    return TensorDictModule(nn.Identity(), in_keys=[value_key], out_keys=[value_key])
+    return TensorDictModule(nn.Identity(), in_keys=[actor_value_key], out_keys=[value_key])
 
 
 class ExpertPPOLoss(ClipPPOLoss):

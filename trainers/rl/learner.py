@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import signal
+import threading
 from typing import Any, Callable, Mapping, Sequence
 
 import torch
@@ -15,7 +17,7 @@ from expertad.contract import OBS_KEYS
 from policies import core_of
 from trainers.objectives.ppo import ExpertPPOLoss, value_from_actor_output
 
-__all__ = ["EnvironmentFailure", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
+__all__ = ["EnvironmentFailure", "WorkerDied", "push_weights", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
            "make_advantage", "make_loss", "make_optimizer"]
 
 
@@ -77,10 +79,91 @@ def make_collector(cfg, env_fns: Sequence[Callable[[], Any]], actor, total_frame
         exploration_type=ExplorationType.RANDOM,
         reset_at_each_iter=bool(cfg.collector.reset_at_each_iter),
     )
+    if str(cfg.collector.get("backend", "local")) == "ray":
+        return make_ray_collector(cfg, env_fns, actor, common)
     if not cfg.collector.asynchronous and len(env_fns) == 1:
         return Collector(env_fns[0], actor, **common)
     cls = MultiAsyncCollector if cfg.collector.asynchronous else MultiSyncCollector
     return cls(list(env_fns), actor, num_threads=1, num_sub_threads=1, **common)
+
+
+def ray_init_config(cfg) -> dict[str, Any]:
+    """ray.init kwargs: join `collector.ray_address`, or (empty) start a local Ray of
+    `collector.ray_num_cpus` CPUs that the collector's shutdown stops again."""
+    address = str(cfg.collector.get("ray_address", "") or "")
+    if address:
+        return {"address": address, "ignore_reinit_error": True, "log_to_driver": True}
+    return {"num_cpus": int(cfg.collector.get("ray_num_cpus", 2)), "include_dashboard": False,
+            "ignore_reinit_error": True, "log_to_driver": True}
+
+
+def make_ray_collector(cfg, env_fns: Sequence[Callable[[], Any]], actor, common: Mapping[str, Any]):
+    """torchrl's RayCollector: one remote `Collector` (a Ray actor, 1 CPU) per worker's env
+    constructor, sync (batches of all workers stacked, like MultiSyncCollector) or async (first
+    ready, like MultiAsyncCollector); `update_policy_weights_()` pushes the trainer's weights
+    through Ray's object store. docs/scale-out.md."""
+    # Imported here: ray is an optional extra (.[ray]); the local backend must not need it.
+    from torchrl.collectors.distributed import RayCollector
+
+    return RayCollector(
+        list(env_fns), actor,
+        collector_class=Collector,
+        num_collectors=len(env_fns),
+        sync=not bool(cfg.collector.asynchronous),
+        ray_init_config=ray_init_config(cfg),
+        remote_configs={"num_cpus": 1, "num_gpus": None, "memory": 2 * 1024**3},
+        **common,
+    )
+
+
+class WorkerDied(RuntimeError):
+    """A collector worker process is no longer running (its env raised, or it was killed)."""
+
+
+def _raise_if_dead(procs) -> None:
+    dead = [(i, proc.exitcode) for i, proc in enumerate(procs) if not proc.is_alive()]
+    if dead:
+        raise WorkerDied(", ".join(f"collector worker {i} exited with status {code}" for i, code in dead)
+                         + " (its traceback is above)")
+
+
+def push_weights(collector, poll_s: float = 0.2) -> None:
+    """`collector.update_policy_weights_()`, raising WorkerDied if a worker process is (or dies) gone.
+
+    torchrl 0.14's multi-process collectors wait for each worker's acknowledgement of new weights
+    without a timeout (SharedMemWeightSyncScheme._wait_for_ack): a push to a worker whose env
+    raised while the trainer was updating never returned (PPO with asynchronous workers hung
+    instead of exiting). The workers are checked before the push, and during it a watcher thread
+    polls them and interrupts the main thread's wait (SIGUSR1) if one dies.
+    """
+    procs = list(getattr(collector, "procs", None) or ())
+    _raise_if_dead(procs)
+    if not procs or threading.current_thread() is not threading.main_thread():
+        collector.update_policy_weights_()
+        return
+    done, died = threading.Event(), threading.Event()
+    main_id = threading.main_thread().ident
+
+    def watch() -> None:
+        while not done.wait(poll_s):
+            if any(not proc.is_alive() for proc in procs):
+                died.set()
+                signal.pthread_kill(main_id, signal.SIGUSR1)
+                return
+
+    def on_worker_death(signum, frame) -> None:
+        if died.is_set():
+            _raise_if_dead(procs)
+
+    previous = signal.signal(signal.SIGUSR1, on_worker_death)
+    watcher = threading.Thread(target=watch, name="collector-watch", daemon=True)
+    watcher.start()
+    try:
+        collector.update_policy_weights_()
+    finally:
+        done.set()
+        watcher.join()
+        signal.signal(signal.SIGUSR1, previous)
 
 
 def make_advantage(cfg, critic):

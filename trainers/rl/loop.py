@@ -30,11 +30,13 @@ from trainers.rl.diagnostics import episode_stats
 from trainers.rl.envs import env_overrides, make_env_fns, make_probe_env_fn, scenario_list
 from trainers.rl.learner import (
     EnvironmentFailure,
+    WorkerDied,
     frozen_copy,
     make_advantage,
     make_collector,
     make_loss,
     make_optimizer,
+    push_weights,
     set_requires_grad,
     split_parameters,
 )
@@ -180,19 +182,29 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
 
     # ---------------------------------------------------------------- collector
     reseed = bool(cfg.collector.reset_at_each_iter) and not cfg.collector.asynchronous
-    collector = make_collector(cfg, env_fns, actor, remaining)
-    if reseed:
-        collector.set_seed(int(cfg.seed) + 7919 * int(counters["iterations"]))
     warmup = int(cfg.train.warmup_frames)
     pbar = tqdm(total=total_frames, initial=int(counters["frames"]), unit="f", desc="ppo",
-                disable=not cfg.logger.progress_bar, file=sys.stderr, dynamic_ncols=True)
+                disable=None if cfg.logger.progress_bar else True,  # None: no bar unless stderr is a terminal
+                file=sys.stderr, dynamic_ncols=True)
     interrupted = False
     last_ckpt_frames = int(counters["frames"])
     t_start = time.perf_counter()
     frames_at_start = int(counters["frames"])
     metrics: dict[str, float] = {}
     t_first, frames_first = None, 0
+
+    def env_failure(err: BaseException) -> EnvironmentFailure:
+        last = ckpt_dir / "last.pt"
+        kept = f"last checkpoint left intact: {last}" if last.exists() else "no checkpoint written yet"
+        return EnvironmentFailure(
+            f"environment failed during a rollout after {counters['frames']} training frames "
+            f"(scenarios {scenario_list(cfg)}): {type(err).__name__}: {err}; training stopped, {kept}")
+
+    collector = None
     try:
+        collector = make_collector(cfg, env_fns, actor, remaining)
+        if reseed:
+            collector.set_seed(int(cfg.seed) + 7919 * int(counters["iterations"]))
         iterator = iter(collector)
         while counters["frames"] < total_frames:
             t_iter = time.perf_counter()
@@ -203,12 +215,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             except KeyboardInterrupt:
                 raise
             except Exception as err:  # an env (or worker) died mid-rollout
-                last = ckpt_dir / "last.pt"
-                kept = f"last checkpoint left intact: {last}" if last.exists() else "no checkpoint written yet"
-                raise EnvironmentFailure(
-                    f"environment failed during a rollout after {counters['frames']} training frames "
-                    f"(scenarios {scenario_list(cfg)}): {type(err).__name__}: {err}; training stopped, {kept}"
-                ) from err
+                raise env_failure(err) from err
             t_collected = time.perf_counter()
             frames_before = int(counters["frames"])
             n_frames = data.numel()
@@ -227,9 +234,8 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
                                                              int(cfg.loss.kl_bc_decay_frames)))
 
             # ---- advantages, BC logits
-            # The collected `state_value` has no "next" twin, which GAE's single stacked call needs:
-            # drop it, GAE recomputes value and next value with the current critic.
-            data = data.exclude("state_value")
+            # GAE computes value and next value with the current critic (the actor's collected
+            # value is filed under ACTOR_VALUE_KEY, so nothing at the root lacks a "next" twin).
             with torch.no_grad():
                 adv_module(data)
                 if anchor is not None:
@@ -275,17 +281,22 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
                         if key in out.keys():
                             sums[key] = sums.get(key, 0.0) + float(out[key].detach())
                     count += 1
-            collector.update_policy_weights_()
+            try:
+                push_weights(collector)
+            except WorkerDied as err:  # a worker's env raised while the trainer was updating
+                raise env_failure(err) from err
             t_updated = time.perf_counter()
 
             counters["frames"] = frames_before + n_frames
             counters["iterations"] += 1
             if reseed:
                 collector.set_seed(int(cfg.seed) + 7919 * int(counters["iterations"]))
-            names = {"kl_approx": "approx_kl"}
+            # the same name as BC's log where it is the same quantity (train/switch: the unweighted
+            # switch loss; train/loss: the total loss)
+            names = {"kl_approx": "approx_kl", "switch_loss": "switch"}
             for key, value in sums.items():
                 metrics[f"train/{names.get(key, key)}"] = value / max(count, 1)
-            metrics["train/loss_total"] = sum(metrics.get(f"train/{k}", 0.0) for k in
+            metrics["train/loss"] = sum(metrics.get(f"train/{k}", 0.0) for k in
                                               ("loss_objective", "loss_critic", "loss_entropy", "loss_switch",
                                                "loss_kl_bc"))
             metrics["train/actor_lr"] = optimizer.param_groups[0]["lr"]
@@ -320,7 +331,8 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
     finally:
         pbar.close()
         try:
-            collector.shutdown()
+            if collector is not None:
+                collector.shutdown()
         except Exception as err:  # pragma: no cover - best effort after a failure
             log(f"collector shutdown: {type(err).__name__}: {err}")
         close_logger(logger)
