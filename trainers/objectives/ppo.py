@@ -25,7 +25,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.objectives import ClipPPOLoss
 
-from expertad.functional import switch_loss
+from expertad.functional import routing_stats, switch_loss
 from policies import ACTOR_VALUE_KEY
 
 __all__ = ["ExpertPPOLoss", "value_from_actor_output", "categorical_kl", "routing_statistics", "total_loss"]
@@ -45,13 +45,12 @@ def categorical_kl(p_logits: torch.Tensor, q_logits: torch.Tensor) -> torch.Tens
 
 
 def routing_statistics(router_probs: torch.Tensor, expert_mask: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Per-expert load (share of decisions routed to each expert, [E]), mean routing entropy [],
-    and the number of dead experts (load 0) in a batch of routing outputs [B, E]."""
+    """The loss output's routing entries from `expertad.functional.routing_stats` (the one definition):
+    `expert_load` [E] (shares of all assignments, summing to 1), `routing_entropy` [], `dead_experts` []."""
     probs = router_probs.reshape(-1, router_probs.shape[-1]).detach()
-    mask = expert_mask.reshape(-1, expert_mask.shape[-1]).detach().to(probs.dtype)
-    load = mask.mean(0)  # [E]: share of decisions that selected each expert
-    entropy = -(probs * probs.clamp_min(1e-12).log()).sum(-1).mean()
-    return {"expert_load": load, "routing_entropy": entropy, "dead_experts": (load == 0).sum().to(probs.dtype)}
+    stats = routing_stats(probs, expert_mask.reshape(-1, expert_mask.shape[-1]).detach())
+    return {"expert_load": stats["load"], "routing_entropy": stats["mean_entropy"],
+            "dead_experts": stats["num_unused"].to(probs.dtype)}
 
 
 def value_from_actor_output(actor_value_key: str = ACTOR_VALUE_KEY, value_key: str = "state_value") -> TensorDictModule:

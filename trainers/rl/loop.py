@@ -20,6 +20,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from expertad.contract import OBS_KEYS
+from expertad.functional import expert_load
 from policies import core_of, load_policy, make_actor_critic, model_of, save_policy
 from policies.checkpoint import get_rng_state, load_checkpoint, set_rng_state
 from trainers.common.logging import close_logger, make_logger
@@ -244,7 +245,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
                     data.set("bc_logits", logits)
             metrics = episode_stats(data)
             if "expert_mask" in data.keys():
-                load = data.get("expert_mask").reshape(-1, data.get("expert_mask").shape[-1]).float().mean(0)
+                load = expert_load(data.get("expert_mask"))  # shares of all assignments, summing to 1
                 for i, value in enumerate(load.tolist()):
                     metrics[f"train/expert_load_{i}"] = value
                 metrics["train/routing_entropy"] = float(data.get("routing_entropy").float().mean())
