@@ -14,6 +14,8 @@ lets the command clean up and exit with the shell's convention, 128 + the signal
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import signal
 import sys
 import threading
@@ -24,6 +26,30 @@ __all__ = ["Interrupted", "SignalsSeen", "interrupt_on_signals", "signals_seen",
            "EXIT_INTERRUPTED"]
 
 EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130: Ctrl-C
+# After a signal, the command has this long to clean up (checkpoint, shut collectors and pools down)
+# before a watchdog kills its worker processes and ends it with the signal's status; a second
+# signal ends it at once. A clean-up that hangs (a torchrl weight-sync queue waiting on a dead
+# worker, a pool that never joins) then still ends the process.
+GRACE_S = float(os.environ.get("EXPERTAD_EXIT_GRACE_S", "60"))
+
+
+def _force_exit(signum: int, why: str) -> None:
+    print(f"interrupted (signal {signal.Signals(signum).name}): {why}; killing worker processes and exiting",
+          file=sys.stderr, flush=True)
+    for child in multiprocessing.active_children():
+        try:
+            child.kill()
+        except Exception:  # noqa: BLE001 - already gone; nothing else to do on the way out
+            pass
+    os._exit(128 + signum)
+
+
+def _arm_watchdog(signum: int, seen: "SignalsSeen") -> None:
+    if seen.watchdog is not None:  # a second signal: do not wait for the clean-up
+        _force_exit(signum, "second signal")
+    seen.watchdog = threading.Timer(GRACE_S, _force_exit, args=(signum, f"clean-up took over {GRACE_S:.0f} s"))
+    seen.watchdog.daemon = True
+    seen.watchdog.start()
 
 
 class Interrupted(KeyboardInterrupt):
@@ -48,6 +74,7 @@ class SignalsSeen:
     """What `interrupt_on_signals` saw: `signum` of the last signal (None: none), `exit_status`."""
 
     signum: int | None = None
+    watchdog: threading.Timer | None = None  # armed by the first signal (GRACE_S)
 
     @property
     def exit_status(self) -> int | None:
@@ -71,6 +98,7 @@ def interrupt_on_signals() -> Iterator[SignalsSeen]:
 
     def _raise(signum, frame):
         seen.signum = int(signum)
+        _arm_watchdog(int(signum), seen)
         raise Interrupted(signum)
 
     previous = {s: signal.signal(s, _raise) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -183,3 +183,37 @@ def test_bench_throughput_bad_option_is_one_line_exit_2():
                         "--env-steps", "2", "--frames", "64", "--frames-per-batch", "32", "--mini-batch-size", "64"])
     assert code == 2
     one_line_error(err, "optim.mini_batch_size=64")
+
+
+HANGING_CLEANUP = """
+import time
+from envs.exits import run_interruptible
+
+def body():
+    try:
+        print("ready", flush=True)
+        while True:
+            time.sleep(0.1)
+    finally:
+        while True:  # a clean-up that never ends (a queue waiting on a dead worker)
+            time.sleep(0.1)
+
+raise SystemExit(run_interruptible(body, "hang-test"))
+"""
+
+
+@pytest.mark.parametrize("second_signal", [False, True])
+def test_a_hanging_cleanup_still_exits_with_the_signal_status(tmp_path, second_signal):
+    script = tmp_path / "hang.py"
+    script.write_text(HANGING_CLEANUP)
+    env = {**os.environ, "EXPERTAD_EXIT_GRACE_S": "2" if not second_signal else "600"}
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    assert proc.stdout.readline().strip() == "ready"
+    proc.send_signal(signal.SIGTERM)
+    if second_signal:  # the grace period is long: only the second signal can end it in time
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+    code, _, err = finish(proc)
+    assert code == 143, err
+    assert ("second signal" if second_signal else "clean-up took over 2 s") in err
