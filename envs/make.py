@@ -64,13 +64,6 @@ FACTS_KEY = "expertad"
 
 
 # ---------------------------------------------------------------------------------------------- config
-def default_config_keys(env_id: str) -> list[str]:
-    """The highway-env config keys of `env_id` (its class's `default_config()`)."""
-    spec = gym.spec(env_id)
-    creator = gym.envs.registration.load_env_creator(spec.entry_point)
-    return sorted(creator.default_config())
-
-
 def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
     out = copy.deepcopy(base)
     for key, value in update.items():
