@@ -33,6 +33,7 @@ __all__ = [
     "policy_meta",
     "save_policy",
     "load_policy",
+    "policy_from_checkpoint",
     "build_model",
     "model_config",
     "obs_shapes_of_config",
@@ -99,6 +100,13 @@ def load_policy(path: str | os.PathLike, env=None, *, model_kind: str | None = N
     The actor is returned in eval mode (no router noise).
     """
     tensors, meta = load_checkpoint(path, model_kind=model_kind)
+    actor, critic = policy_from_checkpoint(path, tensors, meta, env)
+    return actor, critic, meta
+
+
+def policy_from_checkpoint(path: str | os.PathLike, tensors: Mapping[str, Any], meta: Mapping[str, Any], env=None):
+    """(actor, critic) from a checkpoint already read by `load_checkpoint` (so a caller that needs its
+    tensors or meta too reads the file once); the checks of `load_policy`, errors naming `path`."""
     try:
         config = model_config(meta["model_cfg"])
     except (ValueError, TypeError) as err:
@@ -125,4 +133,4 @@ def load_policy(path: str | os.PathLike, env=None, *, model_kind: str | None = N
         first = " ".join(str(err).split())[:200]
         raise CheckpointError(f"{path}: weights do not match model_cfg ({first})") from None
     actor.eval()
-    return actor, critic, meta
+    return actor, critic

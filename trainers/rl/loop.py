@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from expertad.contract import OBS_KEYS
 from expertad.functional import expert_load
-from policies import core_of, load_policy, make_actor_critic, model_of, save_policy
+from policies import core_of, load_policy, make_actor_critic, model_of, policy_from_checkpoint, save_policy
 from policies.checkpoint import get_rng_state, load_checkpoint, set_rng_state
 from trainers.common.logging import close_logger, make_logger
 from trainers.config import plain_config, validate_config
@@ -91,13 +91,16 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
     probe_env = make_probe_env_fn(cfg, env_factory)()  # one env's specs for the policy; closed before the workers start
     try:
         if source is not None:
-            actor, critic, _ = load_policy(source, probe_env)
+            actor, critic = policy_from_checkpoint(source, source_tensors, source_meta, probe_env)
         else:
             actor, critic = make_actor_critic(probe_env, model_cfg)
         anchor = None
         if float(cfg.loss.kl_bc_coeff) > 0:
             if cfg.init:
-                anchor = frozen_copy(load_policy(cfg.init, probe_env)[0])
+                # the init file is read again only when resuming (the source is then last.pt)
+                bc_actor = load_policy(cfg.init, probe_env)[0] if resuming else \
+                    policy_from_checkpoint(source, source_tensors, source_meta, probe_env)[0]
+                anchor = frozen_copy(bc_actor)
                 model_of(anchor).set_router_noise(False)
             else:
                 log("loss.kl_bc_coeff > 0 but no init checkpoint: the KL-to-BC anchor is off")
