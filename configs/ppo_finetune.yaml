@@ -51,6 +51,9 @@ loss:
   recompute_advantage: false  # recompute GAE before every epoch (sota) instead of once per batch (CleanRL)
   value_trunk_grad: null    # value-loss gradients into the shared trunk: null = auto (off with init, so the
                             # critic trains its head only and cannot rewrite the BC features; on from scratch)
+  value_norm: true          # PopArt: the value head predicts normalised values, its target statistics move
+                            # with each batch (outputs preserved) and the critic loss is in normalised units
+  value_norm_beta: 0.05     # step of those statistics per batch (the first batches average exactly)
 
 optim:
   actor_lr: 1.0e-4

@@ -16,10 +16,25 @@ import torch
 __all__ = ["sparse_attention", "token_pair_attention", "query_key_centres", "softmax_rows"]
 
 
+def _plan_cache(fn):
+    """lru_cache for the index / mask plans, built outside inference mode: a plan first made under
+    `torch.inference_mode()` (a benchmark, an evaluation) would otherwise be an inference tensor
+    that a later training forward in the same process cannot save for backward."""
+    cached = functools.lru_cache(maxsize=256)(fn)
+
+    @functools.wraps(fn)
+    def plan(*args):
+        with torch.inference_mode(False):
+            return cached(*args)
+
+    plan.cache_clear = cached.cache_clear
+    return plan
+
+
 # --------------------------------------------------------------------------------------------
 # Sparse attention (paper eq. sparse attention)
 # --------------------------------------------------------------------------------------------
-@functools.lru_cache(maxsize=256)
+@_plan_cache
 def _centres_cpu(lq: int, lk: int) -> torch.Tensor:
     i = torch.arange(lq, dtype=torch.float64)
     return ((i + 0.5) * lk / lq).floor().clamp_(0, lk - 1).long()
@@ -75,7 +90,7 @@ def _plan_from_sets(lq: int, lk: int, group_of_query: list[int], keys_of_group: 
                       None if bool(mask.all()) else torch.zeros(mask.shape).masked_fill_(~mask, float("-inf")))
 
 
-@functools.lru_cache(maxsize=256)
+@_plan_cache
 def _block_plan(lq: int, lk: int, m: int) -> _GroupPlan:
     # C_i = {j : floor(j/m) = floor(c(i)/m)}: one group per key block that holds some query centre
     centres = _centres_cpu(lq, lk)
@@ -94,7 +109,7 @@ def _block_plan(lq: int, lk: int, m: int) -> _GroupPlan:
     return _plan_from_sets(lq, lk, blk, keys, allowed)
 
 
-@functools.lru_cache(maxsize=256)
+@_plan_cache
 def _sliding_plan(lq: int, lk: int, w: int) -> _GroupPlan:
     # C_i = [c(i) - w, c(i) + w] ∩ [0, Lk): chunks of r consecutive queries share the union of
     # their bands (Longformer-style chunked band), the exact band is restored by the mask
@@ -133,7 +148,7 @@ class _KeySetPlan(NamedTuple):
     inverse: torch.Tensor | None  # [Lq] row of the concatenated result holding query i (None: identity)
 
 
-@functools.lru_cache(maxsize=256)
+@_plan_cache
 def _key_set_plan(lk: int, key_sets: tuple) -> _KeySetPlan:
     # explicit C_i per query (the experts' patterns by meaning, ModelConfig.expert_key_sets)
     _key_set_table(lk, key_sets)  # validates
@@ -194,7 +209,7 @@ def _key_set_attention(q, k, v, plan: _KeySetPlan, scale: float):
     return out if plan.inverse is None else out.index_select(2, plan.inverse.to(dev))
 
 
-@functools.lru_cache(maxsize=256)
+@_plan_cache
 def _key_set_gather(lk: int, key_sets: tuple) -> tuple[torch.Tensor, torch.Tensor]:
     # for per-token dispatch: idx [Lq, S] and additive bias [Lq, S] (0 in C_i, -inf on padding)
     idx = _key_set_table(lk, key_sets)

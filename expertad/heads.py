@@ -56,15 +56,55 @@ class PlannerHead(nn.Module):
 
 
 class ValueHead(nn.Module):
-    """State value V(s) [B, 1] for PPO, from the same pooled features as the planner."""
+    """State value V(s) [B, 1] for PPO, in return units, from the same pooled features as the planner.
+
+    PopArt (van Hasselt et al. 2016, "Learning values across many orders of magnitude"): the MLP
+    predicts a *normalised* value and the head returns ``sigma * net(pooled) + mu``, where ``mu``
+    and ``sigma`` are running statistics of the value targets (buffers, saved with the model).
+    ``update_target_stats`` moves them and rescales the last layer so that every output is
+    preserved ("ART"), and a critic loss divided by ``sigma**2`` is the L2 loss in normalised units
+    (trainers/objectives/ppo.py). Returns of the eight scenarios range from about 1 (exit) to
+    about 23 (highway): without this the value head, trained with Adam at a small learning rate,
+    takes tens of thousands of steps just to reach the scale of the targets. With the initial
+    statistics (mu = 0, sigma = 1) the head is a plain MLP.
+    """
+
+    min_std = 1e-2  # [return units] floor of sigma, so constant targets cannot blow the weights up
 
     def __init__(self, cfg: ModelConfig, in_features: int):
         super().__init__()
         hid = cfg.planner_hidden
         self.net = nn.Sequential(nn.Linear(in_features, hid), nn.GELU(), nn.Linear(hid, 1))
+        self.register_buffer("target_mean", torch.zeros(()))  # mu
+        self.register_buffer("target_sq_mean", torch.ones(()))  # nu = E[target^2]; sigma^2 = nu - mu^2
+        self.register_buffer("target_updates", torch.zeros((), dtype=torch.long))
+
+    def target_std(self) -> torch.Tensor:
+        """sigma [] of the value targets (>= min_std)."""
+        return (self.target_sq_mean - self.target_mean ** 2).clamp_min(self.min_std ** 2).sqrt()
 
     def forward(self, pooled: torch.Tensor) -> torch.Tensor:
-        return self.net(pooled)
+        return self.net(pooled) * self.target_std() + self.target_mean
+
+    @torch.no_grad()
+    def update_target_stats(self, targets: torch.Tensor, beta: float) -> None:
+        """Move (mu, nu) toward the batch's targets with step max(1 / n, beta) (n = updates so far,
+        so the first batches average exactly) and keep every output unchanged:
+        W' = W sigma / sigma', b' = (sigma b + mu - mu') / sigma' (PopArt, Algorithm 1)."""
+        if not 0.0 < beta <= 1.0:
+            raise ValueError(f"beta={beta}: expected a number in (0, 1]")
+        targets = targets.detach().reshape(-1).to(self.target_mean.dtype)
+        if targets.numel() == 0:
+            return
+        old_mean, old_std = self.target_mean.clone(), self.target_std()
+        step = max(1.0 / float(self.target_updates + 1), beta)
+        self.target_mean.lerp_(targets.mean(), step)
+        self.target_sq_mean.lerp_(targets.pow(2).mean(), step)
+        self.target_updates += 1
+        new_std = self.target_std()
+        last = self.net[-1]
+        last.weight.mul_(old_std / new_std)
+        last.bias.copy_((old_std * last.bias + old_mean - self.target_mean) / new_std)
 
 
 class PredictionHead(nn.Module):

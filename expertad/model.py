@@ -105,6 +105,14 @@ class _Base(nn.Module):
         self.value_trunk_grad = bool(enabled)
         return self
 
+    def update_value_normalizer(self, targets: torch.Tensor, beta: float) -> None:
+        """PopArt step of the value head's target statistics (ValueHead.update_target_stats)."""
+        self.value.update_target_stats(targets, beta)
+
+    def value_target_std(self) -> torch.Tensor:
+        """sigma of the value targets: a critic loss divided by sigma**2 is in normalised units."""
+        return self.value.target_std()
+
     def forward(self, td):
         obs, batch_shape = self._read(td)
         return self._write(td, batch_shape, self.forward_tensors(obs))

@@ -4,7 +4,7 @@ A checkpoint is one file written by `torch.save` of a plain dict that `torch.loa
 weights_only=True)` can read back without unpickling any Python object:
 
     {"format": "expertad-checkpoint",
-     "schema_version": 2,
+     "schema_version": 3,
      "tensors": {...},        # nested dicts of tensors (model / optimiser state dicts, RNG states)
      "meta": "<JSON string>"} # schema_version, kind, model_kind, model_cfg, obs_spec, counters, config
 
@@ -47,7 +47,8 @@ __all__ = [
 CHECKPOINT_FORMAT = "expertad-checkpoint"
 # 2: Expert-ADS with the prediction / perception heads and meaningful sparse patterns (issue 12); the
 #    weights of a version-1 model do not fit it, so a version-1 file is refused with both versions named.
-SCHEMA_VERSION = 2
+# 3: the value head carries its PopArt target statistics (expertad/heads.py ValueHead buffers).
+SCHEMA_VERSION = 3
 REQUIRED_META = ("schema_version", "kind", "model_kind", "model_cfg", "obs_spec", "counters", "config")
 KINDS = ("bc", "ppo")
 MODEL_KINDS = ("expert", "dense")

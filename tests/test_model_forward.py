@@ -131,3 +131,50 @@ def test_latency_bench_smoke(tmp_path, capsys):
     # FLOPs are deterministic: the sparse top-4 model does much less work than all-8 dense
     assert report["ratios_expert_vs_all_dense"]["gflops"] < 0.7
     assert "expert_all_dense" in capsys.readouterr().out
+
+
+def test_popart_value_head_preserves_outputs_and_tracks_target_statistics():
+    """ValueHead.update_target_stats (PopArt): outputs unchanged by a statistics update; mu / sigma
+    follow the targets (first update exact, then a step of beta); the raw MLP sees unit-scale targets."""
+    import torch
+
+    from expertad.config import ModelConfig
+    from expertad.heads import ValueHead
+
+    torch.manual_seed(0)
+    head = ValueHead(ModelConfig(), 12)
+    x = torch.randn(32, 12)
+    before = head(x)
+    targets = 20.0 + 5.0 * torch.randn(256)
+    head.update_target_stats(targets, beta=0.1)
+    torch.testing.assert_close(head(x), before, rtol=0, atol=1e-4)
+    assert abs(float(head.target_mean) - float(targets.mean())) < 1e-4
+    assert abs(float(head.target_std()) - float(targets.std(unbiased=False))) < 1e-3
+    second = torch.full((64,), 40.0)  # second update: step max(1/2, beta) = 0.5
+    head.update_target_stats(second, beta=0.1)
+    assert abs(float(head.target_mean) - 0.5 * (float(targets.mean()) + 40.0)) < 1e-4
+    torch.testing.assert_close(head(x), before, rtol=0, atol=1e-3)
+    with pytest.raises(ValueError, match="beta=0"):
+        head.update_target_stats(targets, beta=0.0)
+
+
+def test_training_forward_after_a_first_forward_in_inference_mode():
+    """The sparse-attention plans are cached: one first built under inference_mode (a benchmark)
+    must still serve a training forward + backward in the same process."""
+    import torch
+
+    from expertad import attention
+    from expertad.config import ModelConfig
+    from expertad.model import ExpertADS
+    from tests._model_obs import random_obs
+
+    for name in dir(attention):
+        fn = getattr(attention, name)
+        if hasattr(fn, "cache_clear"):
+            fn.cache_clear()
+    cfg = ModelConfig(d_model=16, heads=2, tau=8, planner_hidden=32, bev_hidden=4)
+    model = ExpertADS(cfg)
+    obs = random_obs((3,))
+    with torch.inference_mode():
+        model(obs.clone())
+    model(obs.clone())["logits"].sum().backward()

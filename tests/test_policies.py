@@ -122,8 +122,8 @@ def test_checkpoint_errors(tmp_path):
     with pytest.raises(CheckpointError, match="schema_version=99"):
         load_checkpoint(tmp_path / "v.pt")
     # a file of the previous schema (before the prediction / perception heads) names both versions
-    torch.save({"format": "expertad-checkpoint", "schema_version": 1, "tensors": {}, "meta": "{}"}, tmp_path / "v.pt")
-    with pytest.raises(CheckpointError, match="schema_version=1, this code reads schema_version=2"):
+    torch.save({"format": "expertad-checkpoint", "schema_version": 2, "tensors": {}, "meta": "{}"}, tmp_path / "v.pt")
+    with pytest.raises(CheckpointError, match="schema_version=2, this code reads schema_version=3"):
         load_checkpoint(tmp_path / "v.pt")
     torch.save({"weights": torch.ones(2)}, tmp_path / "other.pt")
     with pytest.raises(CheckpointError, match="not an expertad checkpoint"):

@@ -90,6 +90,33 @@ def test_switch_loss_is_in_the_total_and_its_gradient_reaches_the_router():
     assert torch.allclose(total, expected)
 
 
+def test_value_std_puts_the_critic_loss_in_normalised_units():
+    """With value_std (PopArt sigma) the critic term is the plain one divided by sigma^2; the other
+    terms are untouched."""
+    torch.manual_seed(0)
+    actor = make_tiny_actor()
+    batch = random_batch(actor)
+    plain = make_loss(actor)(batch.clone())
+    scaled = make_loss(actor, value_std=lambda: torch.tensor(4.0))(batch.clone())
+    torch.testing.assert_close(scaled["loss_critic"], plain["loss_critic"] / 16.0)
+    torch.testing.assert_close(scaled["loss_objective"], plain["loss_objective"])
+
+
+def test_value_normalisation_statistics_follow_the_value_targets(tmp_path):
+    """loss.value_norm: the fine-tune moves the value head's PopArt statistics off their initial
+    (mu 0, sigma 1) toward the returns; value_norm=false leaves them as they were."""
+    from trainers.ppo_finetune import train
+
+    init = tmp_path / "bc.pt"
+    write_bc_checkpoint(init)
+    train(make_cfg(tmp_path / "on", f"init={init}"))
+    on = model_tensors(tmp_path / "on" / "checkpoints" / "last.pt")
+    assert int(on["value.target_updates"]) == 2 and float(on["value.target_mean"]) != 0.0
+    train(make_cfg(tmp_path / "off", f"init={init}", "loss.value_norm=false"))
+    off = model_tensors(tmp_path / "off" / "checkpoints" / "last.pt")
+    assert int(off["value.target_updates"]) == 0 and float(off["value.target_mean"]) == 0.0
+
+
 def test_switch_loss_comes_from_the_loss_own_forward(monkeypatch):
     """The routing outputs stored in the collected batch are detached; the loss must use the
     fresh ones from its own (single) actor pass."""

@@ -4,6 +4,9 @@
         + alpha_4 * L_switch                                   (paper Eq. L_total; docs/ppo.md)
         + beta(t) * KL(pi_BC || pi_theta)                      (optional anchor to the BC policy)
 
+With `value_std` (PopArt, expertad/heads.py ValueHead) the critic term is divided by sigma^2 of the
+value targets: the L2 loss of the normalised value, whatever the scale of the returns.
+
 `L_switch = N * sum_i f_i * P_i` (Switch Transformer load balancing; f_i the share of decisions
 dispatched to expert i, P_i the mean router probability of expert i) is computed from the routing
 outputs (`router_probs`, `expert_mask`) that the actor writes *during the loss's own forward
@@ -76,6 +79,8 @@ class ExpertPPOLoss(ClipPPOLoss):
             `loss.kl_bc_coeff.fill_(...)`. 0 disables the term.
         switch_loss_fn: `(router_probs [B,E], expert_mask [B,E]) -> scalar`; defaults to
             `expertad.functional.switch_loss` so BC and PPO share one definition.
+        value_std: `() -> sigma` of the value targets (the model's PopArt statistics); the critic
+            loss is divided by sigma^2. None: the plain critic loss.
         router_probs_key / expert_mask_key / logits_key / bc_logits_key: tensordict keys.
 
     Output keys added to ClipPPOLoss's: `loss_switch`, `switch_loss` (unweighted, detached),
@@ -91,6 +96,7 @@ class ExpertPPOLoss(ClipPPOLoss):
         switch_coeff: float = 0.01,
         kl_bc_coeff: float = 0.0,
         switch_loss_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+        value_std: Callable[[], torch.Tensor] | None = None,
         router_probs_key: str = "router_probs",
         expert_mask_key: str = "expert_mask",
         logits_key: str = "logits",
@@ -105,6 +111,7 @@ class ExpertPPOLoss(ClipPPOLoss):
         if switch_coeff < 0 or kl_bc_coeff < 0:
             raise ValueError(f"switch_coeff={switch_coeff} and kl_bc_coeff={kl_bc_coeff} must be >= 0")
         self.switch_loss_fn = switch_loss if switch_loss_fn is None else switch_loss_fn
+        self.value_std = value_std
         self.register_buffer("switch_coeff", torch.tensor(float(switch_coeff)))
         self.register_buffer("kl_bc_coeff", torch.tensor(float(kl_bc_coeff)))
         self.router_probs_key = router_probs_key
@@ -142,6 +149,8 @@ class ExpertPPOLoss(ClipPPOLoss):
             self._actor_output = None
         if actor_output is None:  # pragma: no cover - only if torchrl changes its internals
             raise RuntimeError("ExpertPPOLoss: the actor forward of ClipPPOLoss was not observed")
+        if self.value_std is not None and "loss_critic" in td_out.keys():
+            td_out.set("loss_critic", td_out.get("loss_critic") / self.value_std().detach() ** 2)
         self._add_routing_terms(td_out, actor_output, tensordict)
         self._add_bc_anchor(td_out, actor_output, tensordict)
         return td_out

@@ -14,7 +14,7 @@ from torchrl.envs import ExplorationType
 from torchrl.objectives.value import GAE
 
 from expertad.contract import OBS_KEYS
-from policies import core_of
+from policies import core_of, model_of
 from trainers.objectives.ppo import ExpertPPOLoss, value_from_actor_output
 
 __all__ = ["EnvironmentFailure", "WorkerDied", "push_weights", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
@@ -172,6 +172,7 @@ def make_advantage(cfg, critic):
 
 
 def make_loss(cfg, actor):
+    model = model_of(actor)
     return ExpertPPOLoss(
         actor,
         value_from_actor_output(),  # the actor's model writes state_value in the same pass
@@ -182,6 +183,7 @@ def make_loss(cfg, actor):
         normalize_advantage=bool(cfg.loss.normalize_advantage),
         switch_coeff=float(cfg.loss.switch_coeff),
         kl_bc_coeff=float(cfg.loss.kl_bc_coeff),
+        value_std=model.value_target_std if cfg.loss.get("value_norm", True) else None,
     )
 
 

@@ -242,6 +242,8 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             # value is filed under ACTOR_VALUE_KEY, so nothing at the root lacks a "next" twin).
             with torch.no_grad():
                 adv_module(data)
+                if cfg.loss.value_norm:  # PopArt: statistics of this batch's targets, outputs preserved
+                    model.update_value_normalizer(data.get("value_target"), float(cfg.loss.value_norm_beta))
                 if anchor is not None:
                     core = core_of(anchor)
                     logits = core(*[data.get(k) for k in OBS_KEYS])[core.out_keys.index("logits")]
