@@ -49,6 +49,12 @@ dagger:
   seed: 50000
   max_steps: 40         # per roll-out
   repeat: 1             # each round's states enter the aggregate this many times (oversampling)
+  eval_episodes: 0      # closed-loop check (episodes per scenario) after the BC epochs and after each round,
+                        # logged as dagger/eval_* and dagger/closed_loop.jsonl; with it best.pt is the checked
+                        # policy with the best driving score (0 = off: best.pt by validation loss)
+  eval_seed: 200000     # first seed of those checks (neither the roll-out seeds nor the test seeds 1000..)
+  eval_scenarios: null  # null: dagger.scenarios
+  eval_workers: 1
 
 logger:
   backend: csv          # csv | tensorboard | wandb | none

@@ -1,7 +1,11 @@
 """`expertad-collect`: log demonstrator episodes as a dataset (docs/dataset.md).
 
 expertad-collect --scenario highway,merge --episodes 100 --seed 0 --out data/demo [--workers 2]
-                 [--demonstrator rule|lookahead] [--force]
+                 [--demonstrator rule|lookahead] [--force] [--per-group]
+
+With `--per-group`, `--episodes` counts per skill group (envs.scenarios: overtake, merge, give_way,
+navigation, emergency_brake), split evenly over the group's scenarios in the list (the first ones
+get the remainder), so every group weighs the same in the dataset whatever its number of scenarios.
 
 Episode i of scenario j uses env seed `seed + i` (the same seeds for every scenario). With several
 workers (spawned processes, one torch thread each) the episodes are handed out one at a time,
@@ -145,19 +149,43 @@ def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool =
     return [done[i] for i in range(len(jobs))]
 
 
+def episodes_per_scenario(scenarios: list[str], episodes: int, per_group: bool = False) -> dict[str, int]:
+    """Episodes of each scenario: `episodes` each, or with `per_group` `episodes` per skill group
+    split evenly over that group's scenarios (remainder to the first ones in the list)."""
+    if not per_group:
+        return {name: episodes for name in scenarios}
+    groups: dict[str, list[str]] = {}
+    for name in scenarios:
+        groups.setdefault(get_scenario(name).skill, []).append(name)
+    counts = {}
+    for members in groups.values():
+        base, extra = divmod(episodes, len(members))
+        for i, name in enumerate(members):
+            counts[name] = base + (1 if i < extra else 0)
+    short = [name for name in scenarios if counts[name] < 1]
+    if short:
+        raise InputError(f"--episodes {episodes} per skill group leaves no episode for {', '.join(short)}: "
+                         f"expected at least the group's number of scenarios")
+    return {name: counts[name] for name in scenarios}
+
+
 def collect(
     scenarios: list[str], episodes: int, seed: int, out: str, *, workers: int = 1, demonstrator: str = "rule",
-    force: bool = False, progress: bool = True,
+    force: bool = False, progress: bool = True, per_group: bool = False,
 ) -> dict[str, Any]:
-    """Collect `episodes` per scenario and write the dataset at `out`; returns the manifest."""
+    """Collect `episodes` per scenario (per skill group with `per_group`) and write the dataset at
+    `out`; returns the manifest."""
     for name in scenarios:
         get_scenario(name)
+    if len(set(scenarios)) != len(scenarios):
+        raise InputError(f"--scenario lists a scenario twice: {','.join(scenarios)}")
     if episodes < 1:
         raise InputError(f"--episodes must be >= 1, got {episodes}")
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
+    counts = episodes_per_scenario(scenarios, episodes, per_group)
     prepare_out(out, force)  # fail before spending minutes collecting
-    jobs = [(name, seed + i, demonstrator) for name in scenarios for i in range(episodes)]
+    jobs = [(name, seed + i, demonstrator) for name in scenarios for i in range(counts[name])]
     results = run_jobs(jobs, workers, progress=progress)
     eps = [td for _, _, td in results]
     stats_by = {name: [i for i, (n, _, _) in enumerate(results) if n == name] for name in scenarios}
@@ -167,6 +195,8 @@ def collect(
         "seeds": {name: [s for n, s, _ in results if n == name] for name in scenarios},
         "episode_index": [{"episode": i, "scenario": n, "seed": s} for i, (n, s, _) in enumerate(results)],
         "demonstrator": demonstrator,
+        "recipe": {"episodes": episodes, "per_group": per_group, "episodes_per_scenario": counts,
+                   "first_seed": seed},
         "future_targets": "future_ego/future_agents at t+1,t+2,t+3 s in the ego frame at t; past the episode "
                           "end the last position is held and future_ego_mask is False",
     }
@@ -176,17 +206,19 @@ def collect(
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="expertad-collect", description="Log demonstrator episodes as a dataset.")
     ap.add_argument("--scenario", required=True, help=f"comma-separated, from: {','.join(SCENARIOS)}")
-    ap.add_argument("--episodes", type=int, required=True, help="episodes per scenario")
+    ap.add_argument("--episodes", type=int, required=True, help="episodes per scenario (per skill group with --per-group)")
     ap.add_argument("--seed", type=int, default=0, help="first env seed; episode i uses seed+i")
     ap.add_argument("--out", required=True)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--demonstrator", choices=("rule", "lookahead"), default="rule")
     ap.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    ap.add_argument("--per-group", action="store_true",
+                    help="--episodes per skill group, split over the group's scenarios (a dataset balanced by skill)")
     args = ap.parse_args(argv)
     def body() -> int:
         try:
             m = collect(args.scenario.split(","), args.episodes, args.seed, args.out, workers=args.workers,
-                        demonstrator=args.demonstrator, force=args.force)
+                        demonstrator=args.demonstrator, force=args.force, per_group=args.per_group)
         except InputError as e:
             print(f"expertad-collect: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT

@@ -256,3 +256,30 @@ def test_prediction_and_perception_terms_of_the_bc_loss():
     torch.testing.assert_close(total.detach(), base.detach() + 0.5 * parts["perc"] + 0.2 * parts["pred"])
     (g,) = torch.autograd.grad(0.5 * ref, model.adapter.task_weights)
     assert g.abs().sum() > 0
+
+
+def test_dagger_closed_loop_check_after_bc_and_each_round(tiny_data, tmp_path):
+    """One command, two rounds: check 0 after the BC epochs, checks 1-2 after each round's epochs,
+    one JSON line each; best.pt is the checked policy with the best driving score; a resume of the
+    finished run reruns nothing."""
+    from trainers.imitation.closed_loop import check_epochs, read_checks
+
+    assert check_epochs(3, 2, 2) == [3, 5, 7] and check_epochs(0, 2, 1) == [1, 2]
+    run = tmp_path / "run"
+    args = [f"data.path={tiny_data}", f"run_dir={run}", "train.epochs=1", "dagger.rounds=2", "dagger.episodes=1",
+            "dagger.epochs=1", "dagger.max_steps=3", "dagger.eval_episodes=1", "dagger.scenarios=[highway]", *TINY]
+    bc.train(make_cfg(*args))
+    checks = read_checks(run / "dagger" / "closed_loop.jsonl")
+    assert [c["check"] for c in checks] == [0, 1, 2]
+    assert [c["dagger_rounds"] for c in checks] == [0, 1, 2] and [c["epoch"] for c in checks] == [1, 2, 3]
+    for c in checks:
+        assert c["episodes"] == 1 and set(c["scenarios"]) == {"highway"} and 0 <= c["driving_score"] <= 1
+        assert (run / "checkpoints" / f"dagger_check_{c['check']}.pt").is_file()
+    scores = [c["driving_score"] for c in checks]
+    best = max(i for i, s in enumerate(scores) if s == max(scores))  # ties: the later check
+    assert [c["best"] for c in checks][best]
+    best_weights = load_checkpoint(run / "checkpoints" / "best.pt")[0]["model"]
+    check_weights = load_checkpoint(run / "checkpoints" / f"dagger_check_{best}.pt")[0]["model"]
+    assert all(torch.equal(best_weights[k], check_weights[k]) for k in best_weights)
+    bc.train(make_cfg(*args, "resume=true"))
+    assert len(read_checks(run / "dagger" / "closed_loop.jsonl")) == 3

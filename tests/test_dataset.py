@@ -233,3 +233,16 @@ def test_two_workers_many_episodes_under_a_low_open_file_limit():
     back in (scenario, seed) order."""
     r = subprocess.run([sys.executable, "-c", _FD_SCRIPT], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and "OK" in r.stdout, r.stderr[-2000:]
+
+
+def test_per_group_balances_skill_groups():
+    from envs.collect import episodes_per_scenario
+
+    all8 = ["highway", "highway-dense", "merge", "roundabout", "intersection", "exit", "two-way", "emergency-brake"]
+    counts = episodes_per_scenario(all8, 10, per_group=True)
+    # overtake = highway, highway-dense, two-way (4 + 3 + 3); give_way = roundabout, intersection (5 + 5)
+    assert counts == {"highway": 4, "highway-dense": 3, "merge": 10, "roundabout": 5, "intersection": 5,
+                      "exit": 10, "two-way": 3, "emergency-brake": 10}
+    assert episodes_per_scenario(["highway", "merge"], 3) == {"highway": 3, "merge": 3}
+    with pytest.raises(InputError, match="no episode for two-way"):
+        episodes_per_scenario(["highway", "highway-dense", "two-way"], 2, per_group=True)

@@ -35,6 +35,7 @@ from trainers.common.cli import resolve_run_dir, run_trainer  # noqa: E402
 from trainers.common.logging import Timer, close_logger, make_logger  # noqa: E402
 from trainers.common.seeding import seed_everything  # noqa: E402
 from trainers.config import validate_config  # noqa: E402
+from trainers.imitation.closed_loop import append_check, check_epochs, closed_loop_check, read_checks  # noqa: E402
 from trainers.imitation.dagger import dagger_rollouts, load_part, save_part  # noqa: E402
 from trainers.imitation.data import epoch_batches, make_bc_data  # noqa: E402
 from trainers.imitation.validation import validate_open_loop  # noqa: E402
@@ -63,7 +64,8 @@ def train(cfg: DictConfig) -> dict:
     model = model_of(actor)
     optimizer = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay))
     weights = loss_weights(cfg.loss)
-    counters = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "dagger_round": 0, "best_val_loss": math.inf}
+    counters = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "dagger_round": 0, "best_val_loss": math.inf,
+                "dagger_checks": 0, "best_check_score": -math.inf}
     dagger_dir = run_dir / "dagger"
 
     if resume_from is not None:
@@ -95,9 +97,40 @@ def train(cfg: DictConfig) -> dict:
     timer = Timer()
     val_metrics: dict = {}
     rng_before_step = get_rng_state()
+    checks_due = check_epochs(bc_epochs, rounds, int(cfg.dagger.epochs)) if rounds and cfg.dagger.eval_episodes else []
+    checks_file = dagger_dir / "closed_loop.jsonl"
+
+    def run_due_checks() -> None:
+        """Closed-loop checks whose epoch has been reached (trainers/imitation/closed_loop.py); with
+        them best.pt is the checked policy with the highest driving score (ties: the later one)."""
+        while counters["dagger_checks"] < len(checks_due) and counters["epoch"] >= checks_due[counters["dagger_checks"]]:
+            k = int(counters["dagger_checks"])
+            name = f"dagger_check_{k}.pt"
+            save(name, get_rng_state())
+            with timer.section("closed_loop"):
+                res = closed_loop_check(ckpt_dir / name, list(cfg.dagger.eval_scenarios or cfg.dagger.scenarios),
+                                        int(cfg.dagger.eval_episodes), int(cfg.dagger.eval_seed),
+                                        int(cfg.dagger.eval_workers))
+            score = res["driving_score"]
+            best = score >= counters["best_check_score"]
+            append_check(checks_file, {"check": k, "dagger_rounds": int(counters["dagger_round"]),
+                                       "epoch": int(counters["epoch"]), "best": best, **res})
+            counters["dagger_checks"] = k + 1
+            if best:
+                counters["best_check_score"] = score
+                save("best.pt", get_rng_state())
+            save("last.pt", get_rng_state())  # a resume knows this check is done
+            print(f"[bc] closed-loop check {k} (after {counters['dagger_round']} DAgger rounds, {res['episodes']} "
+                  f"episodes): DS {score:.3f} collisions {res['collision_rate']:.1%} success "
+                  f"{res['success_rate']:.1%}" + (" (best -> best.pt)" if best else ""))
+            if logger is not None:
+                for key in ("driving_score", "collision_rate", "success_rate", "route_completion", "mean_return"):
+                    logger.log_scalar(f"dagger/eval_{key}", float(res[key]), step=k)
+
     model.train()
     try:
         while counters["epoch"] < total_epochs:
+            run_due_checks()
             epoch = int(counters["epoch"])
             # DAgger round r runs before the first epoch that trains on its aggregate.
             r = int(counters["dagger_round"])
@@ -156,7 +189,8 @@ def train(cfg: DictConfig) -> dict:
                 val_metrics = validate_open_loop(actor, val, max(256, int(cfg.train.batch_size)), weights)
             counters["epoch"] = epoch + 1
             counters["step_in_epoch"] = 0
-            improved = val_metrics["loss"] < counters["best_val_loss"]
+            # with closed-loop checks, best.pt follows them once the first one has run
+            improved = val_metrics["loss"] < counters["best_val_loss"] and counters["dagger_checks"] == 0
             if improved:
                 counters["best_val_loss"] = float(val_metrics["loss"])
             with timer.section("checkpoint"):
@@ -180,6 +214,8 @@ def train(cfg: DictConfig) -> dict:
             print(f"[bc] epoch {counters['epoch']}/{total_epochs}: val loss {val_metrics['loss']:.4f} "
                   f"acc {val_metrics['action_accuracy']:.3f} L2 {val_metrics.get('l2_mean', float('nan')):.2f} m "
                   f"coll@3s {val_metrics.get('collision_3s', float('nan')):.3f}" + (" (best)" if improved else ""))
+        run_due_checks()
+        run_due_checks()  # a resume of a run interrupted during its last check
     except KeyboardInterrupt:
         # The model and optimiser hold the state after `step_in_epoch` completed steps, and
         # rng_before_step the RNG state at the start of the next one, so a resume is exact.

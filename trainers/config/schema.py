@@ -107,6 +107,10 @@ class DAggerConfig:
     seed: int = 50000
     max_steps: int = 40  # per roll-out
     repeat: int = 1  # each round's states enter the aggregate this many times (oversampling)
+    eval_episodes: int = 0  # closed-loop check per scenario after the BC epochs and each round (0 = off)
+    eval_seed: int = 200000  # first seed of the checks (a range of its own)
+    eval_scenarios: Optional[list[str]] = None  # null: dagger.scenarios
+    eval_workers: int = 1  # processes of the checks
 
 
 @dataclass
@@ -174,6 +178,8 @@ class PPOLossConfig:
     kl_bc_decay_frames: int = 20000
     recompute_advantage: bool = False
     value_trunk_grad: Optional[bool] = None  # null = auto (off with init, on from scratch)
+    value_norm: bool = True  # PopArt value-target normalisation (expertad/heads.py ValueHead)
+    value_norm_beta: float = 0.05  # per-batch step of its running target statistics
 
 
 @dataclass

@@ -165,6 +165,10 @@ def _bc(c: _Checker) -> None:
         for name in ("episodes", "epochs", "max_steps", "repeat"):
             c.need(f"dagger.{name}", int_at_least(1))
         c.scenarios("dagger.scenarios")
+        c.need("dagger.eval_episodes", int_at_least(0))
+        c.need("dagger.eval_workers", int_at_least(1))
+        if _get(c.cfg, "dagger.eval_scenarios") is not None:
+            c.scenarios("dagger.eval_scenarios")
     if _get(c.cfg, "data.path") is None:
         c.scenarios("data.default.scenarios")
         c.need("data.default.episodes",
@@ -203,6 +207,7 @@ def _ppo(c: _Checker, model_cfg: Mapping[str, Any] | None) -> None:
     for name in ("entropy_coeff", "critic_coeff", "switch_coeff", "kl_bc_coeff"):
         c.need(f"loss.{name}", num_at_least(0))
     c.need("loss.kl_bc_decay_frames", int_at_least(0))
+    c.need("loss.value_norm_beta", ((lambda v: is_num(v) and 0 < v <= 1), "a number in (0, 1]"))
     c.need("loss.loss_critic_type", ((lambda v: v in ("l1", "l2", "smooth_l1")), "one of l1, l2, smooth_l1"))
     c.need("env.collision_penalty", num_at_least(0))
     c.need("logger.eval_interval_frames", ((lambda v: is_int(v) and v >= 0), "an integer >= 0 (0 disables)"))
