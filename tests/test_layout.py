@@ -11,7 +11,7 @@ FORBIDDEN = {  # package -> project packages it must not import
     "policies": {"envs", "trainers"},
     "envs": {"policies", "trainers"},
 }
-ENTRY_POINTS = {"__init__.py", "bc.py", "ppo_finetune.py", "pipeline.py", "evaluate.py"}
+ENTRY_POINTS = {"__init__.py", "bc.py", "ppo_finetune.py", "pipeline.py", "evaluate.py", "experiments.py"}
 
 
 def _imported_packages(path: Path) -> set[str]:

@@ -25,6 +25,7 @@ RENAMED_KEYS: dict[str, dict[str, str]] = {
     "ppo": {
         "collector.async": "collector.asynchronous",
     },
+    "experiments": {},
 }
 
 

@@ -8,8 +8,19 @@ from typing import Any
 
 from envs.scenarios import get_scenario
 
-__all__ = ["write_plots"]
+__all__ = ["write_plots", "usage_heatmap"]
 
+
+def usage_heatmap(fig, ax, grid, rows, columns, title: str) -> None:
+    """Shares of decisions [rows x columns] in [0, 1] as an annotated heatmap with a colour bar."""
+    image = ax.imshow(grid, vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(columns)), columns, rotation=45, ha="right")
+    ax.set_yticks(range(len(rows)), rows)
+    for i, row in enumerate(grid):
+        for j, v in enumerate(row):
+            ax.text(j, i, f"{v:.2f}", ha="center", va="center", color="w" if v < 0.6 else "k", fontsize=7)
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(image, ax=ax, label="share of decisions")
 
 def write_plots(results: dict[str, Any], out_dir: str | os.PathLike) -> list[Path]:
     """Scenario x expert usage heatmap (one panel per routed policy) and one bar chart per scenario (PNG)."""
@@ -30,14 +41,7 @@ def write_plots(results: dict[str, Any], out_dir: str | os.PathLike) -> list[Pat
         for ax, (label, res) in zip(axes[0], routed.items()):
             names = list(res["overall"]["expert_usage"])
             grid = [[res["scenarios"][s]["expert_usage"].get(n, 0.0) for n in names] for s in scenarios]
-            image = ax.imshow(grid, vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
-            ax.set_xticks(range(len(names)), names, rotation=45, ha="right")
-            ax.set_yticks(range(len(scenarios)), scenarios)
-            for i, row in enumerate(grid):
-                for j, v in enumerate(row):
-                    ax.text(j, i, f"{v:.2f}", ha="center", va="center", color="w" if v < 0.6 else "k", fontsize=7)
-            ax.set_title(f"expert usage: {label}", fontsize=9)
-            fig.colorbar(image, ax=ax, label="share of decisions")
+            usage_heatmap(fig, ax, grid, scenarios, names, f"expert usage: {label}")
         fig.tight_layout()
         path = out / "expert_usage_heatmap.png"
         fig.savefig(path, dpi=100)

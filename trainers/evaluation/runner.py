@@ -26,6 +26,7 @@ from envs.dataset import DatasetError, load_dataset
 from envs.scenarios import get_scenario
 from expertad.errors import InputError
 from policies.checkpoint import CheckpointError, load_checkpoint
+from trainers.common.pools import stop_pool
 from trainers.evaluation.metrics import EpisodeRecord, aggregate, expert_names_for, paired_comparison
 from trainers.evaluation.open_loop import OpenLoopMetrics
 from trainers.evaluation.rollout import EpisodeTask, PolicySpec, load_checkpoint_policy, make_eval_env, run_episode
@@ -101,12 +102,8 @@ def run_all(tasks: Sequence[EpisodeTask], workers: int, progress: bool = True, t
                 for future in as_completed(futures):
                     results[futures[future]] = EpisodeRecord.from_dict(future.result())
                     bar.update(1)
-            except BaseException:
-                # An error, Ctrl-C or SIGTERM: `with pool` would wait for every queued episode.
-                # Python 3.11's executor has no public terminate (3.14's terminate_workers).
-                for process in list((pool._processes or {}).values()):
-                    process.terminate()
-                pool.shutdown(wait=False, cancel_futures=True)
+            except BaseException:  # an error, Ctrl-C or SIGTERM: do not wait for the queued episodes
+                stop_pool(pool)
                 raise
             pool.shutdown()
     finally:
