@@ -4,6 +4,7 @@ defaults:
   - bc_schema
   - model: expert
   - _self_
+  - optional recipe: null   # recipe=bc_all_scenarios: configs/recipe/ (applied over this file)
 
 seed: 0
 # One folder per run; in a multirun (-m) each job gets its own (Hydra's job output dir, or
@@ -22,6 +23,7 @@ data:
     episodes: 6         # per scenario
     seed: 1000
     workers: 1
+    per_group: false    # episodes per skill group (expertad-collect --per-group)
 
 train:
   epochs: 10            # total epochs of the run (a resume continues up to this number)

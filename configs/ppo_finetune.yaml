@@ -5,6 +5,7 @@ defaults:
   - ppo_schema
   - model: expert
   - _self_
+  - optional recipe: null   # recipe=ppo_all_scenarios: configs/recipe/ (applied over this file)
 
 init: null          # BC (or PPO) checkpoint to start from; null trains from scratch (a baseline)
 run_dir: runs/ppo_finetune

@@ -236,7 +236,7 @@ def test_two_iterations_end_to_end(tmp_path):
     assert best_meta["counters"]["frames"] == 2 * FPB
     metrics = summary["last_metrics"]
     for key in ("train/approx_kl", "train/clip_fraction", "train/explained_variance", "train/entropy",
-                "train/switch", "train/loss", "train/routing_entropy", "train/expert_load_0", "train/kl_bc",
+                "train/switch", "train/loss", "train/routing_entropy", "train/explained_variance_rollout", "train/expert_load_0", "train/kl_bc",
                 "train/env_reward_per_step", "train/collision_penalty_per_step", "time/fps", "eval/driving_score"):
         assert key in metrics, key
     scalars = tmp_path / "run" / "logs" / "ppo_finetune" / "scalars"
@@ -430,3 +430,13 @@ def test_value_trunk_grad_switch(trunk_grad):
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in head)
     reached = [p for p in trunk if p.grad is not None and p.grad.abs().sum() > 0]
     assert bool(reached) == trunk_grad
+
+
+def test_rollout_explained_variance():
+    from trainers.rl.diagnostics import rollout_explained_variance
+
+    targets = torch.tensor([1.0, 2.0, 3.0, 4.0])
+    assert rollout_explained_variance(targets.clone(), targets) == 1.0
+    assert rollout_explained_variance(torch.full((4,), 2.5), targets) == 0.0  # the mean explains nothing
+    assert abs(rollout_explained_variance(targets + torch.tensor([0.5, -0.5, 0.5, -0.5]), targets) - 0.8) < 1e-9
+    assert rollout_explained_variance(torch.zeros(3), torch.ones(3)) != rollout_explained_variance(torch.zeros(3), torch.ones(3))  # NaN

@@ -64,6 +64,7 @@ class BCDefaultDataConfig:
     episodes: int = 6  # per scenario
     seed: int = 1000
     workers: int = 1
+    per_group: bool = False  # episodes per skill group instead of per scenario (expertad-collect --per-group)
 
 
 @dataclass

@@ -49,14 +49,17 @@ class BCData:
 
 
 def ensure_default_dataset(cfg) -> Path:
-    """The embedded default demo dataset (highway + merge, a few episodes), collected on first use."""
+    """The dataset of `data.default` (the embedded demo: highway + merge, a few episodes; a recipe
+    may set another), collected on first use and reused while its manifest exists."""
     out = Path(cfg.data.default.out)
     if (out / "manifest.json").is_file():
         return out
     d = cfg.data.default
-    print(f"[bc] no data.path given: collecting the default demo dataset into {out} "
-          f"({', '.join(d.scenarios)}, {d.episodes} episodes each)")
-    collect(list(d.scenarios), episodes=int(d.episodes), seed=int(d.seed), out=str(out), workers=int(d.workers))
+    per_group = bool(d.get("per_group", False))
+    print(f"[bc] no data.path given: collecting the default dataset into {out} "
+          f"({', '.join(d.scenarios)}, {d.episodes} episodes {'per skill group' if per_group else 'each'})")
+    collect(list(d.scenarios), episodes=int(d.episodes), seed=int(d.seed), out=str(out), workers=int(d.workers),
+            per_group=per_group)
     return out
 
 

@@ -2,7 +2,21 @@
 
 from __future__ import annotations
 
-__all__ = ["episode_stats"]
+import torch
+
+__all__ = ["episode_stats", "rollout_explained_variance"]
+
+
+def rollout_explained_variance(values: torch.Tensor, targets: torch.Tensor) -> float:
+    """1 - Var[target - V] / Var[target] over a whole collected batch, with the values the critic
+    gave *before* this batch's update (Stable-Baselines3's `explained_variance` of its rollout
+    buffer). ClipPPOLoss's `explained_variance` is per minibatch during the epochs, after the
+    critic has already fitted part of the batch, so it reads higher."""
+    values, targets = values.detach().reshape(-1).double(), targets.detach().reshape(-1).double()
+    var = targets.var(unbiased=False)
+    if not var > 0:
+        return float("nan")
+    return float(1.0 - (targets - values).var(unbiased=False) / var)
 
 
 def episode_stats(data) -> dict[str, float]:

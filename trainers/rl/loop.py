@@ -27,7 +27,7 @@ from trainers.common.logging import close_logger, make_logger
 from trainers.config import plain_config, validate_config
 from trainers.evaluation.runner import PolicySpec, evaluate_policies
 from trainers.objectives.ppo import total_loss
-from trainers.rl.diagnostics import episode_stats
+from trainers.rl.diagnostics import episode_stats, rollout_explained_variance
 from trainers.rl.envs import env_overrides, make_env_fns, make_probe_env_fn, scenario_list
 from trainers.rl.learner import (
     EnvironmentFailure,
@@ -249,6 +249,8 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
                     logits = core(*[data.get(k) for k in OBS_KEYS])[core.out_keys.index("logits")]
                     data.set("bc_logits", logits)
             metrics = episode_stats(data)
+            metrics["train/explained_variance_rollout"] = rollout_explained_variance(data.get("state_value"),
+                                                                                    data.get("value_target"))
             if "expert_mask" in data.keys():
                 load = expert_load(data.get("expert_mask"))  # shares of all assignments, summing to 1
                 for i, value in enumerate(load.tolist()):
