@@ -17,6 +17,9 @@ train:
   actor_ramp_frames: 4096
 loss:
   kl_bc_decay_frames: 24576
+optim:
+  critic_lr: 1.0e-3         # with the PopArt value head: explained variance 0.84 after 8k frames against
+                            # 0.64 at 3e-4 and 0.54 without normalisation (docs/ppo.md, value normalisation)
 logger:
   exp_name: ppo_all_scenarios
   eval_interval_frames: 8192
