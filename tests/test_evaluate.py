@@ -124,7 +124,7 @@ def test_gif_and_pngs_are_written_and_readable(compared):
     assert frames.ndim == 4 and frames.shape[0] == 4  # 3 decisions + the final state
     assert frames.std() > 10  # the road was drawn, not a blank frame
     pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
-    assert pngs == ["expert_usage_heatmap.png", "scenario_highway.png", "scenario_roundabout.png"]
+    assert pngs == ["expert_usage_by_skill_group.png", "expert_usage_heatmap.png", "scenario_highway.png", "scenario_roundabout.png"]
     for name in pngs:
         with Image.open(out / "plots" / name) as image:
             image.verify()

@@ -23,7 +23,8 @@ def usage_heatmap(fig, ax, grid, rows, columns, title: str) -> None:
     fig.colorbar(image, ax=ax, label="share of decisions")
 
 def write_plots(results: dict[str, Any], out_dir: str | os.PathLike) -> list[Path]:
-    """Scenario x expert usage heatmap (one panel per routed policy) and one bar chart per scenario (PNG)."""
+    """Scenario x expert and skill group x expert usage heatmaps (one panel per routed policy) and one
+    bar chart per scenario (PNG)."""
     # Imported here, not at the top: matplotlib adds about 0.55 s to the ~3.5 s start-up of
     # expertad-eval-env (measured with `python -c "import matplotlib.figure"` on this project's
     # machine), and only --plots needs it. Figure (not pyplot): no global backend or figure state.
@@ -44,6 +45,17 @@ def write_plots(results: dict[str, Any], out_dir: str | os.PathLike) -> list[Pat
             usage_heatmap(fig, ax, grid, scenarios, names, f"expert usage: {label}")
         fig.tight_layout()
         path = out / "expert_usage_heatmap.png"
+        fig.savefig(path, dpi=100)
+        written.append(path)
+        groups = [g for g in next(iter(routed.values()))["groups"]]
+        fig = Figure(figsize=(1.0 + 5.5 * len(routed), 1.5 + 0.5 * len(groups)))
+        axes = fig.subplots(1, len(routed), squeeze=False)
+        for ax, (label, res) in zip(axes[0], routed.items()):
+            names = list(res["overall"]["expert_usage"])
+            grid = [[res["groups"][g]["expert_usage"].get(n, 0.0) for n in names] for g in groups]
+            usage_heatmap(fig, ax, grid, groups, names, f"expert usage per skill group: {label}")
+        fig.tight_layout()
+        path = out / "expert_usage_by_skill_group.png"
         fig.savefig(path, dpi=100)
         written.append(path)
     metric_keys = [("driving_score", "DS"), ("success_rate", "SR"), ("collision_rate", "CR"), ("route_completion", "RC")]
