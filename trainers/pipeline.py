@@ -46,7 +46,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--bc-epochs", type=int, default=20)
     ap.add_argument("--ppo-frames", type=int, default=2048, help="PPO fine-tuning frames on highway")
     ap.add_argument("--eval-scenarios", default="highway,merge")
-    ap.add_argument("--eval-episodes", type=int, default=4)
+    ap.add_argument("--eval-episodes", type=int, default=10)
+    ap.add_argument("--shipped", default="checkpoints/expert-ads.pt",
+                    help="a shipped checkpoint evaluated beside the pipeline's own policies ('' = none)")
     args = ap.parse_args(argv)
     for name in ("episodes", "workers", "bc_epochs", "ppo_frames", "eval_episodes"):
         if getattr(args, name) < 1:
@@ -90,12 +92,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== 3/4 PPO checkpoint exists: {ppo_ckpt}")
 
     report = out / "report"
+    checkpoints, labels = [str(bc_ckpt), str(ppo_ckpt)], ["expert-ads-bc", "expert-ads-bc+ppo"]
+    shipped = ROOT / args.shipped if args.shipped else None
+    if shipped is not None and shipped.is_file():  # the all-scenario policy of checkpoints/README.md
+        checkpoints.append(str(shipped))
+        labels.append("shipped:" + shipped.stem)
     _run(_console("expertad-eval-env") + [
-        "--checkpoint", str(bc_ckpt), str(ppo_ckpt), "--labels", "expert-ads-bc", "expert-ads-bc+ppo",
+        "--checkpoint", *checkpoints, "--labels", *labels,
         "--policy", "demonstrator",
-        "--scenarios", args.eval_scenarios, "--episodes", str(args.eval_episodes), "--seed", "100000",
+        "--scenarios", args.eval_scenarios, "--episodes", str(args.eval_episodes), "--seed", "1000",
         "--workers", str(args.workers), "--json", str(report / "eval.json"), "--markdown", str(report / "eval.md"),
-    ], "4/4 closed-loop evaluation on held-out seeds: BC vs BC+PPO vs demonstrator")
+    ], "4/4 closed-loop evaluation on held-out seeds: demonstrator vs BC vs BC+PPO (vs the shipped policy)")
     print(f"\nreport: {report / 'eval.md'} and {report / 'eval.json'}")
     return 0
 

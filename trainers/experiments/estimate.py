@@ -23,7 +23,9 @@ __all__ = ["estimate", "format_duration"]
 
 START_S = 2.5  # per cell: dataset load, model build, env creation, checkpoint writes (smoke cells: 1.7-2.5 s)
 RUN_OVERHEAD_S = 7.0  # per run: plan checks (every variant composed and costed), latency bench, tables, plots
-BC_S_PER_SAMPLE = 1.6e-3  # one training sample through forward + backward at d_model 64, batch 64, 1 thread
+BC_S_PER_SAMPLE = 2.8e-3  # one training sample through forward + backward at d_model 64, batch 64, 1 thread:
+# the all-scenario recipe's Expert-ADS BC, 12.5 s per epoch of ~4 500 samples with a second run on the
+# other core (runs/all8, this machine; 1.6e-3 in smoke runs underestimated real cells about 2x)
 POLICY_MS = 5.0  # one batch-1 policy decision in a roll-out (forward + TensorDict plumbing)
 PPO_S_PER_FRAME = 16e-3  # collection + update per frame (README: 63 frames/s with 1 worker)
 COLLECT_MS_PER_STEP = 12.0  # rule demonstrator decision + env step + observation, per transition

@@ -90,9 +90,11 @@ def _ensure_dataset(plan: Plan) -> None:
         _say(f"dataset {out} exists: reused")
         return
     c = plan.recipe["data"]["collect"]
-    _say(f"collecting {c['episodes']} episodes x {len(c['scenarios'])} scenarios (seed {c['seed']}) -> {out}")
+    per_group = bool(c.get("per_group", False))
+    _say(f"collecting {c['episodes']} episodes {'per skill group' if per_group else 'per scenario'} of "
+         f"{len(c['scenarios'])} scenarios (seed {c['seed']}) -> {out}")
     collect(list(c["scenarios"]), int(c["episodes"]), int(c["seed"]), str(out), workers=int(c["workers"]),
-            progress=plan.progress)
+            progress=plan.progress, per_group=per_group)
 
 
 def _run_cells(plan: Plan, todo: list[Cell], store: ResultStore, est: dict[str, Any]) -> None:

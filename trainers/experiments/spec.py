@@ -39,7 +39,10 @@ def short_hash(obj: Any, n: int = 10) -> str:
 def dataset_dir(collect: dict[str, Any]) -> Path:
     """Where a collected dataset lives: one folder per (scenarios, episodes, seed), shared by experiments."""
     key = {k: collect[k] for k in ("scenarios", "episodes", "seed")}
-    return Path(str(collect["out"])) / f"e{collect['episodes']}-s{collect['seed']}-{short_hash(key, 8)}"
+    if collect.get("per_group"):  # (the key of a per-scenario spec is as before: its folder is reused)
+        key["per_group"] = True
+    tag = "g" if collect.get("per_group") else "e"
+    return Path(str(collect["out"])) / f"{tag}{collect['episodes']}-s{collect['seed']}-{short_hash(key, 8)}"
 
 
 @dataclass

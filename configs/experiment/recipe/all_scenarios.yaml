@@ -5,22 +5,23 @@ data:
   # An existing TED dataset (expertad-collect --out), or a list of them; null collects `collect` once
   # (before any cell runs) into `collect.out` and every cell reuses it.
   path: null
-  collect:
+  collect:                 # the dataset of configs/recipe/bc_all_scenarios.yaml (issue 13's recipe)
     scenarios: [highway, highway-dense, merge, roundabout, intersection, exit, two-way, emergency-brake]
-    episodes: 40         # per scenario
+    episodes: 60         # per skill group (per_group), split over the group's scenarios: 300 episodes
+    per_group: true
     seed: 0              # episode i of a scenario uses seed + i (evaluation seeds are far from these)
     workers: 2
     out: data/experiments  # + /<scenarios-episodes-seed hash>, shared by every experiment with that spec
 # configs/bc.yaml overrides (nested keys), applied before the variant's own overrides.
-bc:
-  train: {epochs: 10, batch_size: 64}
+bc:                        # as configs/recipe/bc_all_scenarios.yaml
+  train: {epochs: 20, batch_size: 64}
   num_threads: 1
   logger: {backend: csv, progress_bar: false}
 # DAgger (dagger.* of configs/bc.yaml); scenarios null = the dataset's scenarios.
-dagger:
+dagger:                    # as configs/recipe/bc_all_scenarios.yaml, without the closed-loop checks
   rounds: 4
-  episodes: 4
-  epochs: 1
+  episodes: 6
+  epochs: 3
   max_steps: 40
   seed: 50000
   scenarios: null
