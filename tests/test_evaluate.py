@@ -284,3 +284,24 @@ def test_lookahead_demonstrator_runs_through_the_same_metrics(tmp_path):
     policy = json.loads(out.read_text())["policies"]["demonstrator(lookahead)"]
     assert policy["policy"] == {"kind": "demonstrator", "path": None, "demonstrator": "lookahead"}
     assert policy["overall"]["episodes"] == 1 and SUMMARY_KEYS <= set(policy["overall"])
+
+
+def test_compare_named_pairs_from_the_saved_json(compared, capsys):
+    """python -m trainers.evaluation.compare: B - A on the shared (scenario, seed) episodes, overall and
+    per scenario; a pair with itself is all ties; an unknown label is one line, exit 2."""
+    from trainers.evaluation.compare import compare_pairs, main as compare_main
+
+    out, results = compared
+    a, b = list(results["policies"])
+    (same,) = compare_pairs(results, [(b, b)])
+    assert same["overall"]["pairs"] == 4 and same["overall"]["collision"]["mean_diff"] == 0.0
+    assert same["overall"]["driving_score"]["ties"] == 4
+    (comp,) = compare_pairs(results, [(a, b)])
+    crashes = comp["overall"]["crashes"]
+    assert comp["overall"]["collision"]["mean_diff"] == (crashes["b"] - crashes["a"]) / 4
+    assert set(comp["scenarios"]) == {"highway", "roundabout"} and comp["scenarios"]["highway"]["pairs"] == 2
+    assert compare_main([str(out / "r.json"), "--pair", a, b, "--markdown", str(out / "pairs.md")]) == 0
+    assert f"| {a} | {b} | overall | 4 |" in (out / "pairs.md").read_text()
+    capsys.readouterr()
+    assert compare_main([str(out / "r.json"), "--pair", a, "nope"]) == 2
+    assert "policy 'nope' is not in the results" in capsys.readouterr().err

@@ -270,6 +270,10 @@ def paired_comparison(a: Sequence[EpisodeRecord], b: Sequence[EpisodeRecord]) ->
     crash_a = sum(1 for x, _ in pairs if x.crashed)
     crash_b = sum(1 for _, y in pairs if y.crashed)
     out["crashes"] = {"a": crash_a, "b": crash_b}
+    # collisions: +1 where only B crashed, -1 where only A did (a sign test on the discordant pairs)
+    crash_diffs = [float(y.crashed) - float(x.crashed) for x, y in pairs]
+    mean, interval = mean_interval(crash_diffs)
+    out["collision"] = {"mean_diff": mean, "mean_diff_ci": _ci(interval), **sign_test(crash_diffs)}
     return out
 
 

@@ -1,0 +1,95 @@
+"""Paired comparisons between any two policies of a saved evaluation (`expertad-eval-env --json`).
+
+    python -m trainers.evaluation.compare eval.json --pair bc bc+ppo --pair demonstrator(rule) bc+ppo \
+        --markdown pairs.md
+
+`expertad-eval-env` compares every policy with the first one; this compares the pairs you name, on
+the (scenario, seed) episodes both ran, overall and per scenario: driving score, return and
+collisions as B - A with 95 % intervals and the exact sign test (ties dropped), as
+`metrics.paired_comparison`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any, Sequence
+
+from expertad.errors import EXIT_BAD_INPUT, InputError
+from trainers.evaluation.metrics import EpisodeRecord, paired_comparison
+
+__all__ = ["compare_pairs", "pairs_markdown", "main"]
+
+
+def _records(results: dict[str, Any], label: str) -> list[EpisodeRecord]:
+    policies = results["policies"]
+    if label not in policies:
+        raise InputError(f"policy {label!r} is not in the results; expected one of {sorted(policies)}")
+    return [EpisodeRecord.from_dict(r) for r in policies[label]["episode_records"]]
+
+
+def compare_pairs(results: dict[str, Any], pairs: Sequence[tuple[str, str]]) -> list[dict[str, Any]]:
+    """[{"a", "b", "overall", "scenarios": {name: comparison}}] for each (A, B) label pair."""
+    out = []
+    for a_label, b_label in pairs:
+        a, b = _records(results, a_label), _records(results, b_label)
+        scenarios = list(results["config"]["scenarios"])
+        out.append({"a": a_label, "b": b_label, "overall": paired_comparison(a, b),
+                    "scenarios": {name: paired_comparison([r for r in a if r.scenario == name],
+                                                          [r for r in b if r.scenario == name]) for name in scenarios}})
+    return out
+
+
+def _diff(d: dict[str, Any], digits: int = 3) -> str:
+    ci = d["mean_diff_ci"]
+    return f"{d['mean_diff']:+.{digits}f}" + (f" [{ci[0]:+.{digits}f}, {ci[1]:+.{digits}f}]" if ci else "")
+
+
+def pairs_markdown(comparisons: list[dict[str, Any]]) -> str:
+    """One table: a row per pair and scope (overall, then each scenario)."""
+    lines = ["| A | B | scope | pairs | Δcollision [95% CI] | p | ΔDS [95% CI] | W/L/T | p | Δreturn [95% CI] | p |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for comp in comparisons:
+        for scope, c in [("overall", comp["overall"]), *comp["scenarios"].items()]:
+            if not c["pairs"]:
+                continue
+            col, ds, ret = c["collision"], c["driving_score"], c["return"]
+            lines.append(f"| {comp['a']} | {comp['b']} | {scope} | {c['pairs']} | {_diff(col)} | {col['p_value']:.3f} | "
+                         f"{_diff(ds)} | {ds['wins']}/{ds['losses']}/{ds['ties']} | {ds['p_value']:.3f} | "
+                         f"{_diff(ret, 2)} | {ret['p_value']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m trainers.evaluation.compare", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("results", help="an expertad-eval-env --json file")
+    ap.add_argument("--pair", nargs=2, action="append", required=True, metavar=("A", "B"),
+                    help="policy labels; B - A is reported (repeat for more pairs)")
+    ap.add_argument("--markdown", default=None, help="write the table here (also printed)")
+    ap.add_argument("--json", default=None, help="write the comparisons as JSON")
+    args = ap.parse_args(argv)
+    try:
+        try:
+            with open(args.results, encoding="utf-8") as f:
+                results = json.load(f)
+        except (OSError, ValueError) as err:
+            raise InputError(f"{args.results}: cannot read an evaluation JSON ({err})") from None
+        comparisons = compare_pairs(results, [tuple(p) for p in args.pair])
+    except InputError as err:
+        print(f"compare: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    text = pairs_markdown(comparisons)
+    print(text, end="")
+    if args.markdown:
+        with open(args.markdown, "w", encoding="utf-8") as f:
+            f.write(text)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(comparisons, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
