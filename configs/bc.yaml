@@ -57,6 +57,10 @@ dagger:
   eval_seed: 200000     # first seed of those checks (neither the roll-out seeds nor the test seeds 1000..)
   eval_scenarios: null  # null: dagger.scenarios
   eval_workers: 1
+  backend: local        # where a round's roll-outs run: local (in this process; a pool of spawned processes
+                        # with workers > 1) | ray (Ray tasks, pip install -e '.[ray]'); the same aggregate
+  workers: 1            # roll-out processes (local), or CPUs of the local Ray / roll-outs in flight (ray)
+  ray_address: ""       # backend ray: an existing cluster (auto, HOST:PORT, ray://HOST:10001); "": start a local Ray
 
 logger:
   backend: csv          # csv | tensorboard | wandb | none

@@ -1,7 +1,7 @@
 """`expertad-collect`: log demonstrator episodes as a dataset (docs/dataset.md).
 
 expertad-collect --scenario highway,merge --episodes 100 --seed 0 --out data/demo [--workers 2]
-                 [--demonstrator rule|lookahead] [--force] [--per-group]
+                 [--demonstrator rule|lookahead] [--force] [--per-group] [--backend local|ray] [--ray-address ADDR]
 
 With `--per-group`, `--episodes` counts per skill group (envs.scenarios: overtake, merge, give_way,
 navigation, emergency_brake), split evenly over the group's scenarios in the list (the first ones
@@ -14,7 +14,9 @@ progress bar moves with each finished episode; the results are put back in (scen
 so the dataset does not depend on the number of workers. Workers send episodes back as plain
 numpy arrays (pickled through the pool's pipe), never as torch tensors: torch shares tensors between
 processes through file descriptors, and a long collection would run out of them. Everything is
-written to a temporary folder and renamed at the end.
+written to a temporary folder and renamed at the end. `--backend ray` hands the same jobs, in the
+same order, to Ray tasks instead (envs/parallel.py: a local Ray of `--workers` CPUs, or the cluster
+at `--ray-address`; docs/scale-out.md), with the same dataset.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from envs.dataset import prepare_out, write_dataset
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.exits import run_interruptible
 from envs.make import make_env
+from envs.parallel import BACKENDS, import_ray, map_tasks
 from envs.scenarios import SCENARIOS, get_scenario
 from expertad.errors import EXIT_BAD_INPUT, InputError
 
@@ -112,17 +115,36 @@ def abandon_pool(pool: Any, wait_s: float = 5.0) -> None:
     stopper.join(timeout=wait_s)
 
 
-def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool = True, pool: Any = None) -> list:
+def _run_on_ray(tasks: list, workers: int, ray_address: str, done: dict, bar: Any) -> None:
+    """The jobs as Ray tasks (envs.parallel.map_tasks: a local Ray of `workers` CPUs, or the cluster
+    at `ray_address`), handed out in `tasks` order, at most `workers` at a time."""
+    def arrived(_k: int, result: tuple) -> None:
+        index, scenario, seed, (batch_size, leaves) = result
+        # Ray hands numpy arrays back read-only, in its object store: copied out before torch takes them
+        done[index] = (scenario, seed, unpack_episode((batch_size, [(k, a.copy()) for k, a in leaves])))
+        bar.update()
+
+    map_tasks(_job, tasks, backend="ray", workers=workers, ray_address=ray_address, setup=init_worker,
+              on_result=arrived)
+
+
+def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool = True, pool: Any = None,
+             backend: str = "local", ray_address: str = "") -> list:
     """Run (scenario, seed, demonstrator) episode jobs; returns [(scenario, seed, td)] in the order of
     `jobs`, whatever the number of workers. With workers > 1 (a spawned Pool, created here unless
     `pool` is given) the jobs go out one at a time, interleaved over the scenarios (`dispatch_order`),
-    to whichever worker is free."""
+    to whichever worker is free. `backend="ray"`: the same jobs, in the same order, on Ray
+    (`_run_on_ray`), with the same episodes."""
     done: dict[int, tuple[str, int, TensorDictBase]] = {}
     bar = tqdm(total=len(jobs), desc="collect", unit="ep",
                disable=None if progress else True)  # None: no bar unless stderr is a terminal (log files)
     tasks = [(i, *jobs[i]) for i in dispatch_order(jobs)]
     try:
-        if workers == 1 and pool is None:
+        if backend == "ray":
+            _run_on_ray(tasks, workers, ray_address, done, bar)
+            results = iter(())
+            own = False
+        elif workers == 1 and pool is None:
             results = map(_job, tasks)
             own = False
         else:
@@ -171,10 +193,12 @@ def episodes_per_scenario(scenarios: list[str], episodes: int, per_group: bool =
 
 def collect(
     scenarios: list[str], episodes: int, seed: int, out: str, *, workers: int = 1, demonstrator: str = "rule",
-    force: bool = False, progress: bool = True, per_group: bool = False,
+    force: bool = False, progress: bool = True, per_group: bool = False, backend: str = "local",
+    ray_address: str = "",
 ) -> dict[str, Any]:
     """Collect `episodes` per scenario (per skill group with `per_group`) and write the dataset at
-    `out`; returns the manifest."""
+    `out`; returns the manifest. `backend="ray"` runs the episodes on Ray (`workers` CPUs of a local
+    Ray, or the cluster at `ray_address`); the dataset is the same."""
     for name in scenarios:
         get_scenario(name)
     if len(set(scenarios)) != len(scenarios):
@@ -183,10 +207,14 @@ def collect(
         raise InputError(f"--episodes must be >= 1, got {episodes}")
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
+    if backend not in BACKENDS:
+        raise InputError(f"--backend {backend!r}: expected {' | '.join(BACKENDS)}")
+    if backend == "ray":
+        import_ray()  # not installed: one line, before anything is collected
     counts = episodes_per_scenario(scenarios, episodes, per_group)
     prepare_out(out, force)  # fail before spending minutes collecting
     jobs = [(name, seed + i, demonstrator) for name in scenarios for i in range(counts[name])]
-    results = run_jobs(jobs, workers, progress=progress)
+    results = run_jobs(jobs, workers, progress=progress, backend=backend, ray_address=ray_address)
     eps = [td for _, _, td in results]
     stats_by = {name: [i for i, (n, _, _) in enumerate(results) if n == name] for name in scenarios}
     manifest = {
@@ -209,7 +237,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, required=True, help="episodes per scenario (per skill group with --per-group)")
     ap.add_argument("--seed", type=int, default=0, help="first env seed; episode i uses seed+i")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=1,
+                    help="spawned processes (local), or CPUs of the local Ray / episodes in flight (ray)")
+    ap.add_argument("--backend", choices=BACKENDS, default="local",
+                    help="local: this machine's process pool; ray: Ray tasks (pip install -e '.[ray]'), same dataset")
+    ap.add_argument("--ray-address", default="",
+                    help="with --backend ray: an existing cluster (auto, HOST:PORT, ray://HOST:10001); "
+                         "empty: start a local Ray of --workers CPUs")
     ap.add_argument("--demonstrator", choices=("rule", "lookahead"), default="rule")
     ap.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
     ap.add_argument("--per-group", action="store_true",
@@ -218,7 +252,8 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         try:
             m = collect(args.scenario.split(","), args.episodes, args.seed, args.out, workers=args.workers,
-                        demonstrator=args.demonstrator, force=args.force, per_group=args.per_group)
+                        demonstrator=args.demonstrator, force=args.force, per_group=args.per_group,
+                        backend=args.backend, ray_address=args.ray_address)
         except InputError as e:
             print(f"expertad-collect: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT

@@ -283,3 +283,20 @@ def test_dagger_closed_loop_check_after_bc_and_each_round(tiny_data, tmp_path):
     assert all(torch.equal(best_weights[k], check_weights[k]) for k in best_weights)
     bc.train(make_cfg(*args, "resume=true"))
     assert len(read_checks(run / "dagger" / "closed_loop.jsonl")) == 3
+
+
+def test_dagger_backend_keys_reach_the_rollouts(tiny_data, tmp_path, monkeypatch):
+    """dagger.backend / workers / ray_address are handed to dagger_rollouts (the backends themselves:
+    tests/test_ray.py and tests/test_parallel.py)."""
+    seen = {}
+    real = bc.dagger_rollouts
+
+    def spy(*args, **kwargs):
+        seen.update(kwargs)
+        return real(*args, **{**kwargs, "backend": "local", "workers": 1, "ray_address": ""})
+
+    monkeypatch.setattr(bc, "dagger_rollouts", spy)
+    bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path / 'run'}", "train.epochs=1", "dagger.rounds=1",
+                      "dagger.episodes=1", "dagger.epochs=1", "dagger.max_steps=2", "dagger.scenarios=[highway]",
+                      "dagger.workers=2", "dagger.ray_address=auto", *TINY))
+    assert seen["backend"] == "local" and seen["workers"] == 2 and seen["ray_address"] == "auto"

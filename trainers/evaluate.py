@@ -5,6 +5,7 @@
     expertad-eval-env --policy demonstrator --episodes 5 --override duration=10 lanes_count=4
     expertad-eval-env --checkpoint best.pt --dataset data/val      # open-loop metrics only
     expertad-eval-env --checkpoint best.pt --scenarios exit --video exit.gif --plots plots/
+    expertad-eval-env --policy demonstrator --backend ray --workers 8 --ray-address auto   # on a Ray cluster
 
 The command line only: the evaluation itself is the library `trainers.evaluation` (metric
 definitions in docs/evaluation.md). Every input problem (missing / truncated / foreign checkpoint,
@@ -27,6 +28,7 @@ import yaml
 
 from envs.exits import run_interruptible
 from envs.make import scenario_config
+from envs.parallel import BACKENDS, import_ray
 from envs.scenarios import SCENARIOS, get_scenario
 from expertad.contract import SKILL_GROUPS
 from expertad.errors import EXIT_BAD_INPUT, InputError
@@ -109,7 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--scenarios", default=None, help="comma-separated scenario names (default: all, grouped by skill)")
     ap.add_argument("--episodes", type=int, default=10, help="episodes per scenario and policy")
     ap.add_argument("--seed", type=int, default=1000, help="episode i is reset with seed S+i, for every policy")
-    ap.add_argument("--workers", type=int, default=1, help="processes running episodes (spawned)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="processes running episodes (spawned), or CPUs of the local Ray / episodes in flight (ray)")
+    ap.add_argument("--backend", choices=BACKENDS, default="local",
+                    help="local: this machine's process pool; ray: Ray tasks (pip install -e '.[ray]'), same results")
+    ap.add_argument("--ray-address", default="",
+                    help="with --backend ray: an existing cluster (auto, HOST:PORT, ray://HOST:10001; checkpoints "
+                         "must be at the same path on every node); empty: start a local Ray of --workers CPUs")
     ap.add_argument("--override", nargs="+", default=[], metavar="KEY=VALUE",
                     help="highway-env config overrides; VALUE is a YAML/JSON literal")
     ap.add_argument("--json", default=None, metavar="OUT", help="write all results as JSON")
@@ -191,6 +199,8 @@ def _main(args) -> int:
     scenarios = parse_scenarios(args.scenarios)
     overrides = dict(parse_override(text) for text in args.override)
     check_overrides(scenarios, overrides)
+    if args.backend == "ray":
+        import_ray()  # not installed: one line, before anything runs
     if args.dataset is not None and any(p.kind != "checkpoint" for p in policies):
         raise EvalInputError("--dataset needs --checkpoint (the demonstrator has no logits or waypoints)")
 
@@ -212,7 +222,7 @@ def _main(args) -> int:
     if closed_loop:
         results = evaluate_policies(policies, scenarios, args.episodes, args.seed, overrides,
                                     args.deterministic, args.workers, progress=not args.no_progress,
-                                    threads=args.threads)
+                                    threads=args.threads, backend=args.backend, ray_address=args.ray_address)
         report.update(results)
         text_parts.append(markdown_report(results))
         if args.plots:

@@ -112,6 +112,9 @@ class DAggerConfig:
     eval_seed: int = 200000  # first seed of the checks (a range of its own)
     eval_scenarios: Optional[list[str]] = None  # null: dagger.scenarios
     eval_workers: int = 1  # processes of the checks
+    backend: str = "local"  # where a round's roll-outs run: local (in process; a pool with workers > 1) | ray
+    workers: int = 1  # roll-out processes (local), or CPUs of the local Ray / roll-outs in flight (ray)
+    ray_address: str = ""  # backend ray: an existing cluster (auto, HOST:PORT, ray://HOST:10001); empty: a local Ray
 
 
 @dataclass

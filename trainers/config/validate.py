@@ -169,6 +169,7 @@ def _bc(c: _Checker) -> None:
         c.need("dagger.eval_workers", int_at_least(1))
         if _get(c.cfg, "dagger.eval_scenarios") is not None:
             c.scenarios("dagger.eval_scenarios")
+        _dagger_backend(c)
     if _get(c.cfg, "data.path") is None:
         c.scenarios("data.default.scenarios")
         c.need("data.default.episodes",
@@ -178,6 +179,20 @@ def _bc(c: _Checker) -> None:
         c.problems.append("data.path=[]: expected a dataset folder or a non-empty list of them")
     model = _get(c.cfg, "model")
     c.model(None if model is _MISSING else model, "model")
+
+
+def _dagger_backend(c: _Checker) -> None:
+    """dagger.backend / workers / ray_address; a config without them (written before they existed)
+    means the defaults: local, 1 worker."""
+    if _get(c.cfg, "dagger.backend") is not _MISSING:
+        backend = c.need("dagger.backend", ((lambda v: v in COLLECTOR_BACKENDS), " | ".join(COLLECTOR_BACKENDS)))
+        if backend == "ray" and importlib.util.find_spec("ray") is None:
+            c.problems.append("dagger.backend='ray': the ray package is not installed (pip install -e '.[ray]'); "
+                              "expected local here")
+    if _get(c.cfg, "dagger.workers") is not _MISSING:
+        c.need("dagger.workers", int_at_least(1))
+    if _get(c.cfg, "dagger.ray_address") is not _MISSING:
+        c.need("dagger.ray_address", ((lambda v: isinstance(v, str)), "a Ray address (empty: start a local Ray)"))
 
 
 def _ppo(c: _Checker, model_cfg: Mapping[str, Any] | None) -> None:

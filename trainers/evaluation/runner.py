@@ -5,7 +5,8 @@
 
 Every policy sees the same seeds: episode i of every scenario is reset with seed S+i, so the
 per-seed paired comparison (`metrics.paired_comparison`) compares like with like. Episodes run
-inline or in a pool of spawned processes, with the same results. `evaluate_dataset` gives the
+inline, in a pool of spawned processes or (`backend="ray"`) as Ray tasks (envs/parallel.py), with
+the same results (latencies aside). `evaluate_dataset` gives the
 open-loop metrics of checkpoints on a logged dataset.
 """
 
@@ -15,6 +16,7 @@ import os
 import sys
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from functools import partial
 from multiprocessing import get_context
 from typing import Any
 
@@ -23,6 +25,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from envs.dataset import DatasetError, load_dataset
+from envs.parallel import map_tasks
 from envs.scenarios import get_scenario
 from expertad.errors import InputError
 from policies.checkpoint import CheckpointError, load_checkpoint
@@ -84,12 +87,23 @@ def _run_task(task: EpisodeTask) -> dict[str, Any]:
     return run_episode(task).to_dict()
 
 
-def run_all(tasks: Sequence[EpisodeTask], workers: int, progress: bool = True, threads: int = 1) -> list[EpisodeRecord]:
-    """Run the episodes inline (workers=1) or in a pool of spawned processes; results in task order."""
+def run_all(tasks: Sequence[EpisodeTask], workers: int, progress: bool = True, threads: int = 1,
+            backend: str = "local", ray_address: str = "") -> list[EpisodeRecord]:
+    """Run the episodes inline (workers=1) or in a pool of spawned processes; results in task order.
+
+    `backend="ray"`: as Ray tasks (a local Ray of `workers` CPUs, or the cluster at `ray_address`;
+    checkpoints are read by the workers from their paths, so a cluster needs them on every node)."""
     bar = tqdm(total=len(tasks), desc="episodes", unit="ep", disable=None if progress else True, file=sys.stderr)
     results: dict[int, EpisodeRecord] = {}
     try:
-        if workers <= 1:
+        if backend == "ray":
+            def arrived(i: int, record: dict[str, Any]) -> None:
+                results[i] = EpisodeRecord.from_dict(record)
+                bar.update(1)
+
+            map_tasks(_run_task, list(tasks), backend="ray", workers=workers, ray_address=ray_address,
+                      setup=partial(_init_worker, threads), on_result=arrived)
+        elif workers <= 1:
             for i, task in enumerate(tasks):
                 results[i] = run_episode(task)
                 bar.update(1)
@@ -121,8 +135,12 @@ def evaluate_policies(
     workers: int = 1,
     progress: bool = True,
     threads: int = 1,
+    backend: str = "local",
+    ray_address: str = "",
 ) -> dict[str, Any]:
-    """Run every policy on every scenario with seeds seed..seed+episodes-1; the results dict (JSON-ready)."""
+    """Run every policy on every scenario with seeds seed..seed+episodes-1; the results dict (JSON-ready).
+
+    `backend`, `ray_address`: where the episodes run (`run_all`)."""
     frozen = tuple(sorted(overrides.items()))
     tasks = [
         EpisodeTask(policy, scenario, seed + i, frozen, deterministic)
@@ -130,7 +148,7 @@ def evaluate_policies(
         for scenario in scenarios
         for i in range(episodes)
     ]
-    records = run_all(tasks, workers, progress, threads)
+    records = run_all(tasks, workers, progress, threads, backend, ray_address)
     skill_of = {name: get_scenario(name).skill for name in scenarios}
     out: dict[str, Any] = {
         "config": {
@@ -140,6 +158,7 @@ def evaluate_policies(
             "overrides": dict(overrides),
             "deterministic": deterministic,
             "workers": workers,
+            **({"backend": backend} if backend != "local" else {}),
             "metric_notes": "95% CIs: Wilson for rates, Student-t for means; groups pool episodes; "
             "DS = RC * 0.60^collisions * 0.65^offroad per episode; TTC threshold 1.5 s",
         },

@@ -1,5 +1,10 @@
 """DAgger (Ross et al. 2011): roll the learner out, label the states it visits with the demonstrator.
 
+The roll-outs of a round run in this process (the default), on a pool of spawned processes
+(`workers` > 1) or as Ray tasks (`backend="ray"`, a local Ray of `workers` CPUs or the cluster at
+`ray_address`), through envs.parallel.map_tasks; each episode is `dagger_episodes.labelled_episode`
+whatever the backend, so the aggregate is the same.
+
 Each round's labelled states are saved as a file of plain tensors (`save_part`, atomic) and read
 back with `torch.load(weights_only=True)` (`load_part`) when a run resumes.
 """
@@ -11,55 +16,46 @@ from typing import Iterable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from envs import make_env
-from envs.dataset import add_bc_targets
+from envs.parallel import check_backend, map_tasks
 from policies.checkpoint import CheckpointError, atomic_torch_save, load_tensor_file
-from trainers.objectives.bc import bc_view
+from trainers.imitation.dagger_episodes import actor_payload, labelled_episode, one_thread, remote_episode, unpack_view
 
 __all__ = ["dagger_rollouts", "save_part", "load_part"]
 
 
-def _episode_rollout(env, policy, max_steps: int) -> TensorDictBase:
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        return env.rollout(max_steps, policy=policy, break_when_any_done=True)
-
-
 def dagger_rollouts(actor, scenarios: Iterable[str], episodes: int, seed: int, max_steps: int, gamma: float,
-                    first_episode_id: int) -> tuple[TensorDict, dict[str, float]]:
+                    first_episode_id: int, *, backend: str = "local", workers: int = 1,
+                    ray_address: str = "") -> tuple[TensorDict, dict[str, float]]:
     """Roll the learner out (deterministic) and label every visited state with `expert_action`.
 
     Targets of a visited state: `action` = the demonstrator's choice there. The waypoint targets are
     the roll-out's own future ego positions (envs.dataset.add_bc_targets) but are kept only where the
     learner did what the demonstrator would have done (elsewhere the logged future is the learner's,
     not the teacher's, so `future_ego_mask` is False there). Returns (training view, stats).
+    Episode e of scenario i has env seed `seed + 1000 i + e`; the episode ids count up from
+    `first_episode_id` in that order, whatever the backend.
     """
-    views, crashes, agree, steps = [], 0, 0, 0
-    ep_id = first_episode_id
+    check_backend(backend, workers)
+    tasks = [(name, int(seed) + 1000 * s_i + e, first_episode_id + s_i * episodes + e, int(max_steps), float(gamma))
+             for s_i, name in enumerate(scenarios) for e in range(episodes)]
+    labelled = []
     was_training = actor.training
     actor.eval()
     try:
-        for s_i, name in enumerate(scenarios):
-            for e in range(episodes):
-                env = make_env(name, seed=int(seed) + 1000 * s_i + e, expert_labels=True)
-                try:
-                    roll = _episode_rollout(env, actor, max_steps)
-                finally:
-                    env.close()
-                learner_action = roll["action"].reshape(-1).clone()
-                expert_action = roll["expert_action"].clone()  # int64 [T], one scalar per step
-                roll.set("action", expert_action)
-                roll = add_bc_targets(roll, ep_id)
-                same = learner_action == expert_action
-                roll.set("future_ego_mask", roll["future_ego_mask"] & same[:, None])
-                views.append(bc_view(roll, gamma))
-                crashes += int(roll["next", "crashed"].any())
-                agree += int(same.sum())
-                steps += int(same.numel())
-                ep_id += 1
+        if backend == "local" and workers == 1:  # in this process, one episode after the other
+            for name, env_seed, ep_id, _, _ in tasks:
+                labelled.append(labelled_episode(actor, name, env_seed, max_steps, gamma, ep_id))
+        else:
+            for packed, facts in map_tasks(remote_episode, tasks, backend=backend, workers=workers,
+                                           ray_address=ray_address, shared=actor_payload(actor), setup=one_thread):
+                labelled.append((unpack_view(packed), facts))
     finally:
         actor.train(was_training)
+    views = [view for view, _ in labelled]
+    crashes = sum(facts["crashed"] for _, facts in labelled)
+    agree = sum(facts["agree"] for _, facts in labelled)
+    steps = sum(facts["steps"] for _, facts in labelled)
     n_eps = max(1, len(views))
     return torch.cat(views), {"episodes": len(views), "transitions": steps, "collision_rate": crashes / n_eps,
                               "expert_agreement": agree / max(1, steps)}
