@@ -217,3 +217,23 @@ def test_a_hanging_cleanup_still_exits_with_the_signal_status(tmp_path, second_s
     code, _, err = finish(proc)
     assert code == 143, err
     assert ("second signal" if second_signal else "clean-up took over 2 s") in err
+
+
+# ----------------------------------------------------------------------------- experiments
+
+
+def test_experiments_sigterm_with_cell_workers_exits_143_and_keeps_whole_lines(tmp_path):
+    """SIGTERM while two cell processes run: exit 143, cells.jsonl holds only complete lines (a
+    rerun skips those cells, tests/test_experiments.py)."""
+    res = tmp_path / "res"
+    proc = start([sys.executable, str(ROOT / "trainers" / "experiments.py"), "experiment=table1", "size=smoke",
+                  "workers=2", f"out_dir={res}", f"work_dir={tmp_path / 'work'}",
+                  f"recipe.data.collect.out={tmp_path / 'data'}", "recipe.eval.splits.heldout.episodes=20",
+                  "progress_bar=false"])
+    signal_when(proc, signal.SIGTERM, lambda: len(workers(proc.pid)) == 2, group=False, settle=3.0)
+    code, _, err = finish(proc)
+    assert code == 143, err[-3000:]
+    import json
+
+    lines = (res / "cells.jsonl").read_text().splitlines() if (res / "cells.jsonl").exists() else []
+    assert len(lines) < 3 and all(json.loads(line)["variant"] for line in lines)
