@@ -37,27 +37,21 @@ def write_plots(results: dict[str, Any], out_dir: str | os.PathLike) -> list[Pat
     scenarios = results["config"]["scenarios"]
     routed = {label: res for label, res in policies.items() if res["overall"]["expert_usage"]}
     if routed:
-        fig = Figure(figsize=(1.0 + 5.5 * len(routed), 1.5 + 0.5 * len(scenarios)))
-        axes = fig.subplots(1, len(routed), squeeze=False)
-        for ax, (label, res) in zip(axes[0], routed.items()):
-            names = list(res["overall"]["expert_usage"])
-            grid = [[res["scenarios"][s]["expert_usage"].get(n, 0.0) for n in names] for s in scenarios]
-            usage_heatmap(fig, ax, grid, scenarios, names, f"expert usage: {label}")
-        fig.tight_layout()
-        path = out / "expert_usage_heatmap.png"
-        fig.savefig(path, dpi=100)
-        written.append(path)
-        groups = [g for g in next(iter(routed.values()))["groups"]]
-        fig = Figure(figsize=(1.0 + 5.5 * len(routed), 1.5 + 0.5 * len(groups)))
-        axes = fig.subplots(1, len(routed), squeeze=False)
-        for ax, (label, res) in zip(axes[0], routed.items()):
-            names = list(res["overall"]["expert_usage"])
-            grid = [[res["groups"][g]["expert_usage"].get(n, 0.0) for n in names] for g in groups]
-            usage_heatmap(fig, ax, grid, groups, names, f"expert usage per skill group: {label}")
-        fig.tight_layout()
-        path = out / "expert_usage_by_skill_group.png"
-        fig.savefig(path, dpi=100)
-        written.append(path)
+        groups = list(next(iter(routed.values()))["groups"])
+        # (file, rows, the results part the rows are keys of, title) of the two usage heatmaps
+        for filename, rows, part, title in (("expert_usage_heatmap.png", scenarios, "scenarios", "expert usage"),
+                                            ("expert_usage_by_skill_group.png", groups, "groups",
+                                             "expert usage per skill group")):
+            fig = Figure(figsize=(1.0 + 5.5 * len(routed), 1.5 + 0.5 * len(rows)))
+            axes = fig.subplots(1, len(routed), squeeze=False)
+            for ax, (label, res) in zip(axes[0], routed.items()):
+                names = list(res["overall"]["expert_usage"])
+                grid = [[res[part][r]["expert_usage"].get(n, 0.0) for n in names] for r in rows]
+                usage_heatmap(fig, ax, grid, rows, names, f"{title}: {label}")
+            fig.tight_layout()
+            path = out / filename
+            fig.savefig(path, dpi=100)
+            written.append(path)
     metric_keys = [("driving_score", "DS"), ("success_rate", "SR"), ("collision_rate", "CR"), ("route_completion", "RC")]
     for name in scenarios:
         panels = 2 if routed else 1
