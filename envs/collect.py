@@ -36,7 +36,7 @@ from envs.dataset import prepare_out, write_dataset
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.exits import run_interruptible
 from envs.make import make_env
-from envs.parallel import BACKENDS, import_ray, map_tasks
+from envs.parallel import BACKENDS, add_backend_arguments, import_ray, map_tasks
 from envs.scenarios import SCENARIOS, get_scenario
 from expertad.errors import EXIT_BAD_INPUT, InputError
 
@@ -239,11 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--workers", type=int, default=1,
                     help="spawned processes (local), or CPUs of the local Ray / episodes in flight (ray)")
-    ap.add_argument("--backend", choices=BACKENDS, default="local",
-                    help="local: this machine's process pool; ray: Ray tasks (pip install -e '.[ray]'), same dataset")
-    ap.add_argument("--ray-address", default="",
-                    help="with --backend ray: an existing cluster (auto, HOST:PORT, ray://HOST:10001); "
-                         "empty: start a local Ray of --workers CPUs")
+    add_backend_arguments(ap, same="same dataset")
     ap.add_argument("--demonstrator", choices=("rule", "lookahead"), default="rule")
     ap.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
     ap.add_argument("--per-group", action="store_true",

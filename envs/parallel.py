@@ -34,7 +34,7 @@ from typing import Any
 
 from expertad.errors import InputError
 
-__all__ = ["BACKENDS", "map_tasks", "import_ray", "check_backend"]
+__all__ = ["BACKENDS", "map_tasks", "import_ray", "check_backend", "add_backend_arguments"]
 
 BACKENDS = ("local", "ray")
 RAY_MISSING = 'the ray package is not installed (pip install -e ".[ray]")'
@@ -50,6 +50,17 @@ def import_ray():
     except ImportError:
         raise InputError(f"backend 'ray': {RAY_MISSING}; expected backend local here") from None
     return ray
+
+
+def add_backend_arguments(parser, *, same: str, address_note: str = "") -> None:
+    """`--backend local|ray` and `--ray-address` of a command line (expertad-collect, expertad-eval-env);
+    `same` says what the Ray backend leaves unchanged ("same dataset"), `address_note` adds to the
+    address help (e.g. what every node must see)."""
+    parser.add_argument("--backend", choices=BACKENDS, default="local",
+                        help=f"local: this machine's process pool; ray: Ray tasks (pip install -e '.[ray]'), {same}")
+    parser.add_argument("--ray-address", default="",
+                        help="with --backend ray: an existing cluster (auto, HOST:PORT, ray://HOST:10001"
+                             f"{address_note}); empty: start a local Ray of --workers CPUs")
 
 
 def check_backend(backend: str, workers: int) -> None:

@@ -28,7 +28,7 @@ import yaml
 
 from envs.exits import run_interruptible
 from envs.make import scenario_config
-from envs.parallel import BACKENDS, import_ray
+from envs.parallel import add_backend_arguments, import_ray
 from envs.scenarios import SCENARIOS, get_scenario
 from expertad.contract import SKILL_GROUPS
 from expertad.errors import EXIT_BAD_INPUT, InputError
@@ -113,11 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=1000, help="episode i is reset with seed S+i, for every policy")
     ap.add_argument("--workers", type=int, default=1,
                     help="processes running episodes (spawned), or CPUs of the local Ray / episodes in flight (ray)")
-    ap.add_argument("--backend", choices=BACKENDS, default="local",
-                    help="local: this machine's process pool; ray: Ray tasks (pip install -e '.[ray]'), same results")
-    ap.add_argument("--ray-address", default="",
-                    help="with --backend ray: an existing cluster (auto, HOST:PORT, ray://HOST:10001; checkpoints "
-                         "must be at the same path on every node); empty: start a local Ray of --workers CPUs")
+    add_backend_arguments(ap, same="same results",
+                          address_note="; checkpoints must be at the same path on every node")
     ap.add_argument("--override", nargs="+", default=[], metavar="KEY=VALUE",
                     help="highway-env config overrides; VALUE is a YAML/JSON literal")
     ap.add_argument("--json", default=None, metavar="OUT", help="write all results as JSON")
