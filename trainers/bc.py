@@ -35,7 +35,7 @@ from trainers.common.cli import resolve_run_dir, run_trainer  # noqa: E402
 from trainers.common.logging import Timer, close_logger, make_logger  # noqa: E402
 from trainers.common.seeding import seed_everything  # noqa: E402
 from trainers.config import validate_config  # noqa: E402
-from trainers.imitation.closed_loop import append_check, check_epochs, closed_loop_check, read_checks  # noqa: E402
+from trainers.imitation.closed_loop import append_check, check_epochs, closed_loop_check  # noqa: E402
 from trainers.imitation.dagger import dagger_rollouts, load_part, save_part  # noqa: E402
 from trainers.imitation.data import epoch_batches, make_bc_data  # noqa: E402
 from trainers.imitation.validation import validate_open_loop  # noqa: E402
@@ -130,7 +130,7 @@ def train(cfg: DictConfig) -> dict:
     model.train()
     try:
         while counters["epoch"] < total_epochs:
-            run_due_checks()
+            run_due_checks()  # those due after the previous epoch (or before a resumed one)
             epoch = int(counters["epoch"])
             # DAgger round r runs before the first epoch that trains on its aggregate.
             r = int(counters["dagger_round"])
@@ -216,8 +216,7 @@ def train(cfg: DictConfig) -> dict:
             print(f"[bc] epoch {counters['epoch']}/{total_epochs}: val loss {val_metrics['loss']:.4f} "
                   f"acc {val_metrics['action_accuracy']:.3f} L2 {val_metrics.get('l2_mean', float('nan')):.2f} m "
                   f"coll@3s {val_metrics.get('collision_3s', float('nan')):.3f}" + (" (best)" if improved else ""))
-        run_due_checks()
-        run_due_checks()  # a resume of a run interrupted during its last check
+        run_due_checks()  # after the last epoch (and on a resume of a run interrupted during its last check)
     except KeyboardInterrupt:
         # The model and optimiser hold the state after `step_in_epoch` completed steps, and
         # rng_before_step the RNG state at the start of the next one, so a resume is exact.
