@@ -26,7 +26,6 @@ from policies.checkpoint import get_rng_state, load_checkpoint, set_rng_state
 from trainers.common.logging import close_logger, make_logger
 from trainers.config import plain_config, validate_config
 from trainers.evaluation.runner import PolicySpec, evaluate_policies
-from trainers.objectives.ppo import total_loss
 from trainers.rl.diagnostics import episode_stats, rollout_explained_variance
 from trainers.rl.envs import env_overrides, make_env_fns, make_probe_env_fn, scenario_list
 from trainers.rl.learner import (
@@ -42,6 +41,7 @@ from trainers.rl.learner import (
     split_parameters,
 )
 from trainers.rl.schedules import actor_lr_scale, anneal_scale, kl_bc_coeff_at
+from trainers.rl.update import ppo_epochs
 
 
 def log(msg: str) -> None:
@@ -257,38 +257,11 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
                     metrics[f"train/expert_load_{i}"] = value
                 metrics["train/routing_entropy"] = float(data.get("routing_entropy").float().mean())
 
-            # ---- PPO epochs
-            sums: dict[str, float] = {}
-            count = 0
-            flat = data.reshape(-1)
-            mbs = int(cfg.optim.mini_batch_size)
-            for epoch in range(int(cfg.optim.num_epochs)):
-                if epoch and cfg.loss.recompute_advantage:
-                    data = data.exclude("state_value", "advantage", "value_target")
-                    with torch.no_grad():
-                        adv_module(data)
-                    flat = data.reshape(-1)
-                for idx in torch.randperm(n_frames).split(mbs):
-                    out = loss_module(flat[idx])
-                    loss = total_loss(out)
-                    optimizer.zero_grad(set_to_none=True)
-                    if loss.requires_grad:
-                        loss.backward()
-                        # actor and critic groups clipped separately: the critic's large early errors
-                        # must not scale the policy's step down to nothing (or up, through the trunk)
-                        for group in optimizer.param_groups:
-                            params = [p for p in group["params"] if p.requires_grad and p.grad is not None]
-                            if params:
-                                norm = float(torch.nn.utils.clip_grad_norm_(params, float(cfg.optim.max_grad_norm)))
-                                key = f"grad_norm_{group['name']}"
-                                sums[key] = sums.get(key, 0.0) + norm
-                        optimizer.step()
-                    for key in ("loss_objective", "loss_critic", "loss_entropy", "loss_switch", "loss_kl_bc",
-                                "kl_approx", "clip_fraction", "entropy", "explained_variance", "switch_loss",
-                                "kl_bc", "ESS"):
-                        if key in out.keys():
-                            sums[key] = sums.get(key, 0.0) + float(out[key].detach())
-                    count += 1
+            # ---- PPO epochs (trainers/rl/update.py)
+            averages = ppo_epochs(data, loss_module, optimizer, num_epochs=int(cfg.optim.num_epochs),
+                                  mini_batch_size=int(cfg.optim.mini_batch_size),
+                                  max_grad_norm=float(cfg.optim.max_grad_norm),
+                                  recompute_advantage=adv_module if cfg.loss.recompute_advantage else None)
             try:
                 push_weights(collector)
             except WorkerDied as err:  # a worker's env raised while the trainer was updating
@@ -302,8 +275,8 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             # the same name as BC's log where it is the same quantity (train/switch: the unweighted
             # switch loss; train/loss: the total loss)
             names = {"kl_approx": "approx_kl", "switch_loss": "switch"}
-            for key, value in sums.items():
-                metrics[f"train/{names.get(key, key)}"] = value / max(count, 1)
+            for key, value in averages.items():
+                metrics[f"train/{names.get(key, key)}"] = value
             metrics["train/loss"] = sum(metrics.get(f"train/{k}", 0.0) for k in
                                               ("loss_objective", "loss_critic", "loss_entropy", "loss_switch",
                                                "loss_kl_bc"))
