@@ -11,6 +11,7 @@ import pytest
 import torch
 
 import trainers.bc as bc
+import trainers.imitation.step as bc_step_module
 from envs.dataset import DatasetError
 from policies import load_policy
 from trainers.common.cli import compose_config
@@ -125,7 +126,7 @@ def test_resume_equals_uninterrupted(tiny_data, tmp_path, monkeypatch):
 
     # Ctrl-C in the middle of an epoch: a final checkpoint, then an exact continuation
     calls = {"n": 0}
-    real_loss = bc.bc_loss
+    real_loss = bc_step_module.bc_loss
 
     def interrupting_loss(*args, **kwargs):
         calls["n"] += 1
@@ -133,12 +134,12 @@ def test_resume_equals_uninterrupted(tiny_data, tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real_loss(*args, **kwargs)
 
-    monkeypatch.setattr(bc, "bc_loss", interrupting_loss)
+    monkeypatch.setattr(bc_step_module, "bc_loss", interrupting_loss)
     res = bc.train(make_cfg(*common, f"run_dir={tmp_path / 'ctrlc'}", "train.epochs=2"))
     assert res["interrupted"] is True
     meta = load_checkpoint(tmp_path / "ctrlc" / "checkpoints" / "last.pt")[1]
     assert meta["counters"]["interrupted"] and (meta["counters"]["epoch"], meta["counters"]["step_in_epoch"]) == (1, 1)
-    monkeypatch.setattr(bc, "bc_loss", real_loss)
+    monkeypatch.setattr(bc_step_module, "bc_loss", real_loss)
     bc.train(make_cfg(*common, f"run_dir={tmp_path / 'ctrlc'}", "train.epochs=2", "resume=true"))
     _assert_same_state(full, _weights(tmp_path / "ctrlc" / "checkpoints" / "last.pt"))
 

@@ -38,8 +38,9 @@ from trainers.config import validate_config  # noqa: E402
 from trainers.imitation.closed_loop import append_check, check_epochs, closed_loop_check  # noqa: E402
 from trainers.imitation.dagger import dagger_rollouts, load_part, save_part  # noqa: E402
 from trainers.imitation.data import epoch_batches, make_bc_data  # noqa: E402
+from trainers.imitation.step import bc_step  # noqa: E402
 from trainers.imitation.validation import validate_open_loop  # noqa: E402
-from trainers.objectives.bc import bc_loss, loss_weights  # noqa: E402
+from trainers.objectives.bc import loss_weights  # noqa: E402
 
 
 def train(cfg: DictConfig) -> dict:
@@ -62,7 +63,8 @@ def train(cfg: DictConfig) -> dict:
     seed_everything(int(cfg.seed))
     actor, _critic = make_actor_critic_from_config(mcfg.to_dict(), obs_shapes)
     model = model_of(actor)
-    optimizer = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay),
+                                  fused=True)  # one kernel for all parameters (trainers/rl/learner.py make_optimizer)
     weights = loss_weights(cfg.loss)
     counters = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "dagger_round": 0, "best_val_loss": math.inf,
                 "dagger_checks": 0, "best_check_score": -math.inf}
@@ -164,14 +166,7 @@ def train(cfg: DictConfig) -> dict:
                 with timer.section("data"):
                     batch = train_data[idx]
                 with timer.section("train"):
-                    out = actor[0](batch.clone())  # model outputs (logits, waypoints, value, routing)
-                    loss, parts = bc_loss(out, batch, weights)
-                    optimizer.zero_grad(set_to_none=True)
-                    loss.backward()
-                    if cfg.optim.max_grad_norm > 0:
-                        parts["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(),
-                                                                            float(cfg.optim.max_grad_norm))
-                    optimizer.step()
+                    out, parts = bc_step(actor, model, batch, weights, optimizer, float(cfg.optim.max_grad_norm))
                 counters["step_in_epoch"] += 1
                 counters["global_step"] += 1
                 rng_before_step = get_rng_state()

@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     "collect": "dataset collection speed with 1 vs 2 workers",
     "throughput": "PPO training frames/s vs raw env.step, 1 vs 2 workers (and SB3 if installed)",
     "sim": "stock vs accelerated (fast_sim) highway-env step time per scenario, interleaved",
+    "train": "PPO update cost per frame and BC samples/s, previous vs current update code, interleaved",
 }
 
 

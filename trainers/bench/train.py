@@ -1,0 +1,183 @@
+"""`expertad-bench train`: the trainers' own update costs, this code beside the previous one.
+
+    expertad-bench train [--batches 3 --repeats 3 --bc-steps 8 --json train.json]
+
+Rows, measured interleaved (previous, current, previous, current, ...) on one thread, medians:
+
+  ppo update   ms per frame of one PPO update on a collected batch (default Expert-ADS, highway,
+               `--frames-per-batch` frames from 4 envs, `--epochs` x minibatch `--mini-batch-size`):
+               GAE, then the epochs (trainers/rl/update.py, the trainer's own function).
+                 previous: denormal floats kept (the CPU's default), stock
+                           GAE(value_network=critic) (2 trunk passes per frame: root and next) and
+                           Adam's per-tensor loop;
+                 current:  denormals flushed to zero (expertad/runtime.py), trainers/rl/values.py
+                           (one pass over the distinct observations) and fused Adam.
+               The GAE share is printed on its own.
+  bc step      BC training samples/s on batches of the default dataset already in memory
+               (trainers/imitation/step.py, the trainer's own step):
+                 previous: denormals kept, AdamW's per-tensor loop;
+                 current: denormals flushed, fused AdamW.
+
+Both variants start from the same weights and see the same batches; the ratio column is
+previous / current for times and current / previous for rates. `--json` writes every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import statistics
+import time
+
+import torch
+from torchrl.objectives.value import GAE
+
+from expertad.runtime import flush_denormals
+
+from policies import make_actor_critic, make_actor_critic_from_config, model_of, obs_shapes_of_config
+from policies.models import model_config
+from trainers.common.cli import compose_config
+from trainers.rl.envs import make_env_fns, make_probe_env_fn
+from trainers.rl.learner import make_advantage, make_collector, make_loss, split_parameters
+from trainers.rl.update import ppo_epochs
+
+__all__ = ["main"]
+
+
+def _adam(cfg, actor_params, critic_params, fused: bool) -> torch.optim.Optimizer:
+    groups = [{"params": list(actor_params), "lr": float(cfg.optim.actor_lr), "name": "actor"},
+              {"params": list(critic_params), "lr": float(cfg.optim.critic_lr), "name": "critic"}]
+    return torch.optim.Adam(groups, eps=float(cfg.optim.eps), fused=fused)
+
+
+def collect_batches(cfg, actor, batches: int):
+    collector = make_collector(cfg, make_env_fns(cfg), actor, batches * int(cfg.collector.frames_per_batch))
+    try:
+        return [b.clone() for b in collector]
+    finally:
+        collector.shutdown()
+
+
+def ppo_update_costs(args) -> dict:
+    """Per-frame update cost [ms] (and its GAE part) of the previous and the current update."""
+    cfg = compose_config("ppo_finetune", [
+        "env.scenarios=[highway]", f"seed={args.seed}", "collector.num_workers=1", "collector.asynchronous=false",
+        "collector.envs_per_worker=4", f"collector.frames_per_batch={args.frames_per_batch}",
+        f"optim.num_epochs={args.epochs}", f"optim.mini_batch_size={args.mini_batch_size}", "loss.kl_bc_coeff=0"])
+    torch.manual_seed(args.seed)
+    probe = make_probe_env_fn(cfg)()
+    try:
+        actor, critic = make_actor_critic(probe, dict(cfg.model))
+        obs_shapes = {k: tuple(probe.observation_spec[k].shape) for k in critic.in_keys}
+    finally:
+        probe.close()
+    model_of(actor).set_router_noise(False)
+    actor.eval()
+    critic.eval()
+    batches = collect_batches(cfg, actor, args.batches)
+    variants = {}
+    for name in ("previous", "current"):
+        a, c = copy.deepcopy((actor, critic))  # one copy: the critic still shares the actor's model
+        actor_params, critic_params = split_parameters(a, c, obs_shapes)
+        loss = make_loss(cfg, a)
+        if name == "previous":
+            adv = GAE(gamma=float(cfg.loss.gamma), lmbda=float(cfg.loss.gae_lambda), value_network=c,
+                      average_gae=False, shifted=False, deactivate_vmap=True)
+        else:
+            adv = make_advantage(cfg, c)
+        variants[name] = (a, loss, adv, _adam(cfg, actor_params, critic_params, fused=name == "current"))
+    times = {name: {"update_ms": [], "gae_ms": []} for name in variants}
+    for _ in range(args.repeats):
+        for batch in batches:
+            for name, (a, loss, adv, opt) in variants.items():
+                torch.set_flush_denormal(name == "current")
+                data = batch.clone()
+                t0 = time.perf_counter()
+                with torch.no_grad():
+                    adv(data)
+                t1 = time.perf_counter()
+                ppo_epochs(data, loss, opt, num_epochs=int(cfg.optim.num_epochs),
+                           mini_batch_size=int(cfg.optim.mini_batch_size), max_grad_norm=float(cfg.optim.max_grad_norm))
+                t2 = time.perf_counter()
+                frames = data.numel()
+                times[name]["update_ms"].append(1e3 * (t2 - t0) / frames)
+                times[name]["gae_ms"].append(1e3 * (t1 - t0) / frames)
+    torch.set_flush_denormal(True)
+    return {name: {k: statistics.median(v) for k, v in t.items()} | {"samples": t} for name, t in times.items()}
+
+
+def bc_rates(args) -> dict:
+    """BC samples/s of the trainer's step with the previous (loop) and current (fused) AdamW."""
+    from trainers.imitation.data import epoch_batches, make_bc_data
+    from trainers.imitation.step import bc_step
+    from trainers.objectives.bc import loss_weights
+
+    cfg = compose_config("bc", [f"seed={args.seed}"] + ([f"data.path={args.data}"] if args.data else []))
+    mcfg = model_config(cfg.model)
+    obs_shapes = obs_shapes_of_config(mcfg)
+    train_data, _val, _manifest = make_bc_data(cfg, obs_shapes)
+    weights = loss_weights(cfg.loss)
+    torch.manual_seed(args.seed)
+    actor, _ = make_actor_critic_from_config(mcfg.to_dict(), obs_shapes)
+    variants = {}
+    for name in ("previous", "current"):
+        a = copy.deepcopy(actor)
+        model = model_of(a)
+        model.train()
+        opt = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay),
+                                fused=name == "current")
+        variants[name] = (a, model, opt)
+    idx = epoch_batches(len(train_data), int(cfg.train.batch_size), args.seed, 0)[: args.bc_steps]
+    batches = [train_data[i] for i in idx]  # in memory before timing: the step is what is measured
+    rates = {name: [] for name in variants}
+    for _ in range(args.repeats):
+        for name, (a, model, opt) in variants.items():
+            torch.set_flush_denormal(name == "current")
+            t0 = time.perf_counter()
+            for batch in batches:
+                bc_step(a, model, batch, weights, opt, float(cfg.optim.max_grad_norm))
+            rates[name].append(sum(b.batch_size[0] for b in batches) / (time.perf_counter() - t0))
+    torch.set_flush_denormal(True)
+    return {name: {"samples_per_s": statistics.median(r), "samples": r} for name, r in rates.items()}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="expertad-bench train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--batches", type=int, default=2, help="collected PPO batches (each timed per repeat)")
+    p.add_argument("--frames-per-batch", type=int, default=128)
+    p.add_argument("--mini-batch-size", type=int, default=64)
+    p.add_argument("--epochs", type=int, default=4)
+    p.add_argument("--bc-steps", type=int, default=8, help="BC steps per timed block")
+    p.add_argument("--data", default=None, help="BC dataset (default: the embedded default of configs/bc.yaml)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--skip", choices=("ppo", "bc"), default=None, help="leave one of the two rows out")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    for name in ("batches", "frames_per_batch", "mini_batch_size", "epochs", "bc_steps", "repeats"):
+        if getattr(args, name) < 1:
+            raise SystemExit(f"expertad-bench train: --{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    torch.set_num_threads(1)
+    flush_denormals()  # marks this thread as set up, so the model's forward leaves the mode to the bench
+    result: dict = {"threads": 1}
+    print(f"{'row':44s} {'previous':>10s} {'current':>10s} {'ratio':>7s}")
+    if args.skip != "ppo":
+        ppo = ppo_update_costs(args)
+        result["ppo"] = ppo
+        for key, label in (("update_ms", "PPO update [ms per frame]"), ("gae_ms", "  of which GAE [ms per frame]")):
+            prev, cur = ppo["previous"][key], ppo["current"][key]
+            print(f"{label:44s} {prev:10.2f} {cur:10.2f} {prev / cur:6.2f}x")
+    if args.skip != "bc":
+        bc = bc_rates(args)
+        result["bc"] = bc
+        prev, cur = bc["previous"]["samples_per_s"], bc["current"]["samples_per_s"]
+        print(f"{'BC training [samples/s]':44s} {prev:10.1f} {cur:10.1f} {cur / prev:6.2f}x")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=2)
+    return 0

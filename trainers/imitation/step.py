@@ -1,0 +1,27 @@
+"""One BC optimisation step, shared by the trainer (trainers/bc.py) and `expertad-bench train`."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import torch
+from tensordict import TensorDictBase
+
+from trainers.objectives.bc import bc_loss
+
+__all__ = ["bc_step"]
+
+
+def bc_step(actor, model: torch.nn.Module, batch: TensorDictBase, weights: Mapping[str, float],
+            optimizer: torch.optim.Optimizer, max_grad_norm: float) -> tuple[TensorDictBase, dict]:
+    """Forward the model on `batch` (actor[0]: every model output), the BC loss, backward, gradient
+    clipping (`max_grad_norm` > 0), an optimiser step; returns the model outputs and the loss parts
+    (with `grad_norm` when clipping)."""
+    out = actor[0](batch.clone())  # model outputs (logits, waypoints, value, routing)
+    loss, parts = bc_loss(out, batch, weights)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if max_grad_norm > 0:
+        parts["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(), float(max_grad_norm))
+    optimizer.step()
+    return out, parts
