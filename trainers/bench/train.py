@@ -33,6 +33,7 @@ import time
 import torch
 from torchrl.objectives.value import GAE
 
+from expertad.errors import InputError
 from expertad.runtime import flush_denormals
 
 from policies import make_actor_critic, make_actor_critic_from_config, model_of, obs_shapes_of_config
@@ -161,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     for name in ("batches", "frames_per_batch", "mini_batch_size", "epochs", "bc_steps", "repeats"):
         if getattr(args, name) < 1:
-            raise SystemExit(f"expertad-bench train: --{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+            raise InputError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     torch.set_num_threads(1)
     flush_denormals()  # marks this thread as set up, so the model's forward leaves the mode to the bench
     result: dict = {"threads": 1}
