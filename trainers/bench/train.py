@@ -39,6 +39,9 @@ from expertad.runtime import flush_denormals
 from policies import make_actor_critic, make_actor_critic_from_config, model_of, obs_shapes_of_config
 from policies.models import model_config
 from trainers.common.cli import compose_config
+from trainers.imitation.data import epoch_batches, make_bc_data
+from trainers.imitation.step import bc_step
+from trainers.objectives.bc import loss_weights
 from trainers.rl.envs import make_env_fns, make_probe_env_fn
 from trainers.rl.learner import make_advantage, make_collector, make_loss, split_parameters
 from trainers.rl.update import ppo_epochs
@@ -110,10 +113,6 @@ def ppo_update_costs(args) -> dict:
 
 def bc_rates(args) -> dict:
     """BC samples/s of the trainer's step with the previous (loop) and current (fused) AdamW."""
-    from trainers.imitation.data import epoch_batches, make_bc_data
-    from trainers.imitation.step import bc_step
-    from trainers.objectives.bc import loss_weights
-
     cfg = compose_config("bc", [f"seed={args.seed}"] + ([f"data.path={args.data}"] if args.data else []))
     mcfg = model_config(cfg.model)
     obs_shapes = obs_shapes_of_config(mcfg)
