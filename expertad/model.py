@@ -19,7 +19,6 @@ from .contract import DENSE_OUT_KEYS, EXPERT_OUT_KEYS, OBS_KEYS, ROUTING_KEYS
 from .heads import HeadPool, PerceptionHead, PlannerHead, PredictionHead, ValueHead
 from .modules import (BEVEncoder, CrossAttention, MixtureOfSparseExperts, PerceptionAdapter, ModalityTokenizer,
                       QueryTransformer, modality_token_features, _ffn)
-from .runtime import ensure_flush_denormals
 
 __all__ = ["ExpertADS", "DenseADS", "build_model", "num_params", "OBS_KEYS", "ROUTING_KEYS"]
 
@@ -115,7 +114,6 @@ class _Base(nn.Module):
         return self.value.target_std()
 
     def forward(self, td):
-        ensure_flush_denormals()  # denormal floats cost ~100x on CPU (expertad/runtime.py)
         obs, batch_shape = self._read(td)
         return self._write(td, batch_shape, self.forward_tensors(obs))
 
