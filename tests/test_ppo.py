@@ -403,7 +403,15 @@ def test_envs_per_worker_batches_the_slots_of_a_worker(tmp_path):
 def test_two_iterations_with_batched_envs(tmp_path):
     from trainers.ppo_finetune import train
 
-    summary = train(make_cfg(tmp_path / "run", "collector.envs_per_worker=2"))
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        summary = train(make_cfg(tmp_path / "run", "collector.envs_per_worker=2"))
+        # the in-process collector's SerialEnv.close() raises torch's thread count to all cores
+        # (torchrl 0.14); the trainer puts it back, so what runs next keeps 1 thread
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
     assert summary["counters"]["frames"] == 2 * FPB and summary["counters"]["iterations"] == 2
     assert "train/approx_kl" in summary["last_metrics"]
 
@@ -440,3 +448,19 @@ def test_rollout_explained_variance():
     assert rollout_explained_variance(torch.full((4,), 2.5), targets) == 0.0  # the mean explains nothing
     assert abs(rollout_explained_variance(targets + torch.tensor([0.5, -0.5, 0.5, -0.5]), targets) - 0.8) < 1e-9
     assert rollout_explained_variance(torch.zeros(3), torch.ones(3)) != rollout_explained_variance(torch.zeros(3), torch.ones(3))  # NaN
+
+
+def test_shutdown_collector_keeps_the_thread_count():
+    from trainers.rl.learner import shutdown_collector
+
+    class RaisesThreads:  # what torchrl 0.14's multi-process collectors do in shutdown()
+        def shutdown(self):
+            torch.set_num_threads(torch.get_num_threads() + 1)
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        shutdown_collector(RaisesThreads())
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)

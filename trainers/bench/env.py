@@ -23,8 +23,9 @@ import torch
 from torchrl.collectors import MultiSyncCollector
 
 from envs.make import env_factory, make_env
-from expertad.contract import Action
 from envs.scenarios import SCENARIOS
+from expertad.contract import Action
+from trainers.rl.learner import shutdown_collector
 
 
 def _time_overhead(name: str, steps: int, warmup: int, seed: int) -> dict[str, float]:
@@ -95,7 +96,7 @@ def _collector_scaling(name: str, frames: int, batches: int, seed: int) -> tuple
                 rate.append(batch.numel() / (time.perf_counter() - t0))
     finally:
         for c in collectors:
-            c.shutdown()
+            shutdown_collector(c)
     return rates
 
 

@@ -7,16 +7,14 @@ Rows, measured interleaved (previous, current, previous, current, ...) on one th
   ppo update   ms per frame of one PPO update on a collected batch (default Expert-ADS, highway,
                `--frames-per-batch` frames from 4 envs, `--epochs` x minibatch `--mini-batch-size`):
                GAE, then the epochs (trainers/rl/update.py, the trainer's own function).
-                 previous: denormal floats kept (the CPU's default), stock
-                           GAE(value_network=critic) (2 trunk passes per frame: root and next) and
-                           Adam's per-tensor loop;
-                 current:  denormals flushed to zero (expertad/runtime.py), trainers/rl/values.py
-                           (one pass over the distinct observations) and fused Adam.
+                 previous: stock GAE(value_network=critic) (2 trunk passes per frame: root and
+                           next) and Adam's per-tensor loop;
+                 current:  trainers/rl/values.py (one pass over the distinct observations) and
+                           fused Adam.
                The GAE share is printed on its own.
   bc step      BC training samples/s on batches of the default dataset already in memory
                (trainers/imitation/step.py, the trainer's own step):
-                 previous: denormals kept, AdamW's per-tensor loop;
-                 current: denormals flushed, fused AdamW.
+                 previous: AdamW's per-tensor loop; current: fused AdamW.
 
 Both variants start from the same weights and see the same batches; the ratio column is
 previous / current for times and current / previous for rates. `--json` writes every figure.
@@ -34,7 +32,6 @@ import torch
 from torchrl.objectives.value import GAE
 
 from expertad.errors import InputError
-from expertad.runtime import flush_denormals
 
 from policies import make_actor_critic, make_actor_critic_from_config, model_of, obs_shapes_of_config
 from policies.models import model_config
@@ -43,7 +40,7 @@ from trainers.imitation.data import epoch_batches, make_bc_data
 from trainers.imitation.step import bc_step
 from trainers.objectives.bc import loss_weights
 from trainers.rl.envs import make_env_fns, make_probe_env_fn
-from trainers.rl.learner import make_advantage, make_collector, make_loss, split_parameters
+from trainers.rl.learner import make_advantage, make_collector, make_loss, shutdown_collector, split_parameters
 from trainers.rl.update import ppo_epochs
 
 __all__ = ["main"]
@@ -60,7 +57,7 @@ def collect_batches(cfg, actor, batches: int):
     try:
         return [b.clone() for b in collector]
     finally:
-        collector.shutdown()
+        shutdown_collector(collector)
 
 
 def ppo_update_costs(args) -> dict:
@@ -95,7 +92,6 @@ def ppo_update_costs(args) -> dict:
     for _ in range(args.repeats):
         for batch in batches:
             for name, (a, loss, adv, opt) in variants.items():
-                torch.set_flush_denormal(name == "current")
                 data = batch.clone()
                 t0 = time.perf_counter()
                 with torch.no_grad():
@@ -107,7 +103,6 @@ def ppo_update_costs(args) -> dict:
                 frames = data.numel()
                 times[name]["update_ms"].append(1e3 * (t2 - t0) / frames)
                 times[name]["gae_ms"].append(1e3 * (t1 - t0) / frames)
-    torch.set_flush_denormal(True)
     return {name: {k: statistics.median(v) for k, v in t.items()} | {"samples": t} for name, t in times.items()}
 
 
@@ -133,12 +128,10 @@ def bc_rates(args) -> dict:
     rates = {name: [] for name in variants}
     for _ in range(args.repeats):
         for name, (a, model, opt) in variants.items():
-            torch.set_flush_denormal(name == "current")
             t0 = time.perf_counter()
             for batch in batches:
                 bc_step(a, model, batch, weights, opt, float(cfg.optim.max_grad_norm))
             rates[name].append(sum(b.batch_size[0] for b in batches) / (time.perf_counter() - t0))
-    torch.set_flush_denormal(True)
     return {name: {"samples_per_s": statistics.median(r), "samples": r} for name, r in rates.items()}
 
 
@@ -163,7 +156,6 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, name) < 1:
             raise InputError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     torch.set_num_threads(1)
-    flush_denormals()  # marks this thread as set up, so the model's forward leaves the mode to the bench
     result: dict = {"threads": 1}
     print(f"{'row':44s} {'previous':>10s} {'current':>10s} {'ratio':>7s}")
     if args.skip != "ppo":

@@ -27,7 +27,6 @@ from omegaconf.errors import OmegaConfBaseException
 
 from envs.exits import run_interruptible, signals_seen
 from expertad.errors import EXIT_BAD_INPUT, InputError
-from expertad.runtime import flush_denormals
 from trainers.config.renames import renamed_key_problems
 from trainers.config.schema import register_schemas
 
@@ -79,7 +78,6 @@ def run_trainer(train_fn: Callable[[DictConfig], Any], *, config_name: str, trai
 
     @hydra.main(version_base=None, config_path=CONFIG_DIR, config_name=config_name)
     def _hydra_main(cfg: DictConfig) -> Any:
-        flush_denormals()  # before torch starts its intra-op threads, which inherit it (expertad/runtime.py)
         if before is not None:
             before(cfg)
         try:

@@ -5,12 +5,29 @@ from __future__ import annotations
 import functools
 from typing import Any, Callable, Sequence
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import SerialEnv
 
 from envs.make import env_factory as default_env_factory
 
-__all__ = ["scenario_list", "env_overrides", "make_env_fns", "make_probe_env_fn", "serial_env"]
+__all__ = ["scenario_list", "env_overrides", "make_env_fns", "make_probe_env_fn", "serial_env", "ThreadKeepingSerialEnv"]
+
+
+class ThreadKeepingSerialEnv(SerialEnv):
+    """A SerialEnv whose close() leaves torch's thread count as it found it. torchrl 0.14's
+    `BatchedEnvBase.close()` sets it to min(torchrl._THREAD_POOL_INIT, threads + workers), all
+    cores, and the in-process Collector closes its env itself once its frames are done, so a
+    1-worker PPO run left its process on 2 intra-op threads (see trainers/rl/learner.py
+    `shutdown_collector` for what that cost)."""
+
+    def close(self, *args, **kwargs):
+        threads = torch.get_num_threads()
+        try:
+            return super().close(*args, **kwargs)
+        finally:
+            if torch.get_num_threads() != threads:
+                torch.set_num_threads(threads)
 
 
 def scenario_list(cfg) -> list[str]:
@@ -47,7 +64,7 @@ def serial_env(fns: Sequence[Callable[[], Any]]):
     """The envs of one collector worker, stepped one after the other in that worker's process
     (torchrl SerialEnv, batch [n]): the worker's policy runs once per step on all n of them, so its
     fixed per-call cost is shared by n frames."""
-    return SerialEnv(len(fns), list(fns))
+    return ThreadKeepingSerialEnv(len(fns), list(fns))
 
 
 def make_env_fns(cfg, env_factory: Callable[..., Any] | None = None) -> list[Callable[[], Any]]:

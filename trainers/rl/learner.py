@@ -18,7 +18,7 @@ from policies import core_of, model_of
 from trainers.objectives.ppo import ExpertPPOLoss, value_from_actor_output
 from trainers.rl.values import write_gae_values
 
-__all__ = ["EnvironmentFailure", "WorkerDied", "BatchAdvantage", "push_weights", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
+__all__ = ["EnvironmentFailure", "WorkerDied", "BatchAdvantage", "push_weights", "shutdown_collector", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
            "make_advantage", "make_loss", "make_optimizer"]
 
 
@@ -115,6 +115,26 @@ def make_ray_collector(cfg, env_fns: Sequence[Callable[[], Any]], actor, common:
         remote_configs={"num_cpus": 1, "num_gpus": None, "memory": 2 * 1024**3},
         **common,
     )
+
+
+def shutdown_collector(collector) -> None:
+    """`collector.shutdown()`, keeping this process's torch thread count.
+
+    torchrl 0.14 raises the count on the way out: a multi-process collector's shutdown, and the
+    `SerialEnv.close()` inside a single-process one, call `torch.set_num_threads(min(
+    torchrl._THREAD_POOL_INIT, threads + workers))`, i.e. all cores. Whatever the process ran next
+    (the next row of a benchmark, an evaluation after training, the next test) then used 2
+    intra-op threads on a 2-core machine whose cores its own workers, or other runs, kept busy:
+    every parallel op waited for the descheduled thread. Measured here after a 1-worker PPO
+    collector's shutdown, with two other processes busy: an elementwise add of [2048, 64] took
+    7.3 ms instead of 12 us, a batch-128 Expert-ADS forward 2.2-2.8 s instead of 0.1 s.
+    """
+    threads = torch.get_num_threads()
+    try:
+        collector.shutdown()
+    finally:
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
 
 
 class WorkerDied(RuntimeError):

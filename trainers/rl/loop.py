@@ -38,6 +38,7 @@ from trainers.rl.learner import (
     make_optimizer,
     push_weights,
     set_requires_grad,
+    shutdown_collector,
     split_parameters,
 )
 from trainers.rl.schedules import actor_lr_scale, anneal_scale, kl_bc_coeff_at
@@ -313,7 +314,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
         pbar.close()
         try:
             if collector is not None:
-                collector.shutdown()
+                shutdown_collector(collector)  # keeps the thread count (torchrl raises it)
         except Exception as err:  # pragma: no cover - best effort after a failure
             log(f"collector shutdown: {type(err).__name__}: {err}")
         close_logger(logger)
