@@ -280,8 +280,9 @@ def test_dagger_closed_loop_check_after_bc_and_each_round(tiny_data, tmp_path):
     best = max(i for i, s in enumerate(scores) if s == max(scores))  # ties: the later check
     assert [c["best"] for c in checks][best]
     best_weights = load_checkpoint(run / "checkpoints" / "best.pt")[0]["model"]
-    check_weights = load_checkpoint(run / "checkpoints" / f"dagger_check_{best}.pt")[0]["model"]
-    assert all(torch.equal(best_weights[k], check_weights[k]) for k in best_weights)
+    check_tensors = load_checkpoint(run / "checkpoints" / f"dagger_check_{best}.pt")[0]
+    assert all(torch.equal(best_weights[k], check_tensors["model"][k]) for k in best_weights)
+    assert set(check_tensors) == {"model"}  # check files hold the weights only (best.pt / last.pt resume)
     bc.train(make_cfg(*args, "resume=true"))
     assert len(read_checks(run / "dagger" / "closed_loop.jsonl")) == 3
 

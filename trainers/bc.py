@@ -86,12 +86,16 @@ def train(cfg: DictConfig) -> dict:
     config_plain = OmegaConf.to_container(cfg, resolve=True)
     config_plain["run_dir"] = str(run_dir)
 
-    def save(name: str, rng_state, interrupted: bool = False) -> None:
+    def save(name: str, rng_state, interrupted: bool = False, training_state: bool = True) -> None:
+        """A checkpoint in ckpt_dir; `training_state=False` keeps the weights only (the closed-loop
+        check files: a third of the size, nothing resumes from them)."""
         meta = policy_meta(actor, kind="bc", config=config_plain,
                            counters={**counters, "interrupted": interrupted,
                                      "best_val_loss": float(counters["best_val_loss"])})
         meta["dataset"] = {k: manifest.get(k) for k in ("episodes", "transitions", "demonstrator")}
-        tensors = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "rng": rng_state}
+        tensors = {"model": model.state_dict()}
+        if training_state:
+            tensors.update(optimizer=optimizer.state_dict(), rng=rng_state)
         save_checkpoint(ckpt_dir / name, tensors, meta)
 
     bc_epochs, rounds = int(cfg.train.epochs), int(cfg.dagger.rounds)
@@ -108,7 +112,7 @@ def train(cfg: DictConfig) -> dict:
         while counters["dagger_checks"] < len(checks_due) and counters["epoch"] >= checks_due[counters["dagger_checks"]]:
             k = int(counters["dagger_checks"])
             name = f"dagger_check_{k}.pt"
-            save(name, get_rng_state())
+            save(name, get_rng_state(), training_state=False)
             with timer.section("closed_loop"):
                 res = closed_loop_check(ckpt_dir / name, list(cfg.dagger.eval_scenarios or cfg.dagger.scenarios),
                                         int(cfg.dagger.eval_episodes), int(cfg.dagger.eval_seed),
