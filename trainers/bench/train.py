@@ -32,7 +32,6 @@ import torch
 from torchrl.objectives.value import GAE
 
 from expertad.errors import InputError
-
 from policies import make_actor_critic, make_actor_critic_from_config, model_of, obs_shapes_of_config
 from policies.models import model_config
 from trainers.common.cli import compose_config
@@ -40,16 +39,11 @@ from trainers.imitation.data import epoch_batches, make_bc_data
 from trainers.imitation.step import bc_step
 from trainers.objectives.bc import loss_weights
 from trainers.rl.envs import make_env_fns, make_probe_env_fn
-from trainers.rl.learner import make_advantage, make_collector, make_loss, shutdown_collector, split_parameters
+from trainers.rl.learner import (make_advantage, make_collector, make_loss, make_optimizer, shutdown_collector,
+                                 split_parameters)
 from trainers.rl.update import ppo_epochs
 
 __all__ = ["main"]
-
-
-def _adam(cfg, actor_params, critic_params, fused: bool) -> torch.optim.Optimizer:
-    groups = [{"params": list(actor_params), "lr": float(cfg.optim.actor_lr), "name": "actor"},
-              {"params": list(critic_params), "lr": float(cfg.optim.critic_lr), "name": "critic"}]
-    return torch.optim.Adam(groups, eps=float(cfg.optim.eps), fused=fused)
 
 
 def collect_batches(cfg, actor, batches: int):
@@ -87,7 +81,7 @@ def ppo_update_costs(args) -> dict:
                       average_gae=False, shifted=False, deactivate_vmap=True)
         else:
             adv = make_advantage(cfg, c)
-        variants[name] = (a, loss, adv, _adam(cfg, actor_params, critic_params, fused=name == "current"))
+        variants[name] = (a, loss, adv, make_optimizer(cfg, actor_params, critic_params, fused=name == "current"))
     times = {name: {"update_ms": [], "gae_ms": []} for name in variants}
     for _ in range(args.repeats):
         for batch in batches:

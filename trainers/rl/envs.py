@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 from typing import Any, Callable, Sequence
 
@@ -11,23 +12,32 @@ from torchrl.envs import SerialEnv
 
 from envs.make import env_factory as default_env_factory
 
-__all__ = ["scenario_list", "env_overrides", "make_env_fns", "make_probe_env_fn", "serial_env", "ThreadKeepingSerialEnv"]
+__all__ = ["scenario_list", "env_overrides", "make_env_fns", "make_probe_env_fn", "serial_env", "ThreadKeepingSerialEnv",
+           "keeping_thread_count"]
+
+
+@contextlib.contextmanager
+def keeping_thread_count():
+    """Restore torch's intra-op thread count on exit. torchrl 0.14 raises it to all cores
+    (`min(torchrl._THREAD_POOL_INIT, threads + workers)`) when a SerialEnv closes and when a
+    multi-process collector shuts down; see trainers/rl/learner.py `shutdown_collector` for what
+    that cost."""
+    threads = torch.get_num_threads()
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
 
 
 class ThreadKeepingSerialEnv(SerialEnv):
-    """A SerialEnv whose close() leaves torch's thread count as it found it. torchrl 0.14's
-    `BatchedEnvBase.close()` sets it to min(torchrl._THREAD_POOL_INIT, threads + workers), all
-    cores, and the in-process Collector closes its env itself once its frames are done, so a
-    1-worker PPO run left its process on 2 intra-op threads (see trainers/rl/learner.py
-    `shutdown_collector` for what that cost)."""
+    """A SerialEnv whose close() leaves torch's thread count as it found it: the in-process
+    Collector closes its env itself once its frames are done, so without this a 1-worker PPO run
+    left its process on all cores' worth of intra-op threads."""
 
     def close(self, *args, **kwargs):
-        threads = torch.get_num_threads()
-        try:
+        with keeping_thread_count():
             return super().close(*args, **kwargs)
-        finally:
-            if torch.get_num_threads() != threads:
-                torch.set_num_threads(threads)
 
 
 def scenario_list(cfg) -> list[str]:

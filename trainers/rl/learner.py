@@ -16,6 +16,7 @@ from torchrl.objectives.value import GAE
 from expertad.contract import OBS_KEYS
 from policies import core_of, model_of
 from trainers.objectives.ppo import ExpertPPOLoss, value_from_actor_output
+from trainers.rl.envs import keeping_thread_count
 from trainers.rl.values import write_gae_values
 
 __all__ = ["EnvironmentFailure", "WorkerDied", "BatchAdvantage", "push_weights", "shutdown_collector", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
@@ -129,12 +130,8 @@ def shutdown_collector(collector) -> None:
     collector's shutdown, with two other processes busy: an elementwise add of [2048, 64] took
     7.3 ms instead of 12 us, a batch-128 Expert-ADS forward 2.2-2.8 s instead of 0.1 s.
     """
-    threads = torch.get_num_threads()
-    try:
+    with keeping_thread_count():
         collector.shutdown()
-    finally:
-        if torch.get_num_threads() != threads:
-            torch.set_num_threads(threads)
 
 
 class WorkerDied(RuntimeError):
@@ -223,7 +220,7 @@ def make_loss(cfg, actor):
     )
 
 
-def make_optimizer(cfg, actor_params, critic_params) -> torch.optim.Optimizer:
+def make_optimizer(cfg, actor_params, critic_params, *, fused: bool = True) -> torch.optim.Optimizer:
     """Adam with two groups, "actor" (trunk + policy head) and "critic" (value head), each with its
     own base LR (stored as `base_lr`, scaled by the warm-up / ramp / anneal schedule)."""
     groups = [
@@ -231,5 +228,6 @@ def make_optimizer(cfg, actor_params, critic_params) -> torch.optim.Optimizer:
         {"params": list(critic_params), "lr": float(cfg.optim.critic_lr), "base_lr": float(cfg.optim.critic_lr), "name": "critic"},
     ]
     # fused: one kernel over all parameters instead of a Python loop over ~280 tensors (1.7 vs 6.8 ms a
-    # step for the default Expert-ADS on one CPU thread); the same update to float rounding
-    return torch.optim.Adam(groups, eps=float(cfg.optim.eps), weight_decay=float(cfg.optim.weight_decay), fused=True)
+    # step for the default Expert-ADS on one CPU thread); the same update to float rounding.
+    # fused=False is the per-tensor loop `expertad-bench train` compares against.
+    return torch.optim.Adam(groups, eps=float(cfg.optim.eps), weight_decay=float(cfg.optim.weight_decay), fused=fused)

@@ -47,7 +47,7 @@ def write_gae_values(critic, data: TensorDictBase, value_key: str = "state_value
     call; returns the number of observations the critic ran on (N plus the new next ones)."""
     if data.batch_dims < 1:
         raise ValueError(f"write_gae_values: expected a batch [*B, T] with a time dimension, got {tuple(data.shape)}")
-    keys = [k for k in critic.in_keys]
+    keys = list(critic.in_keys)
     same = next_is_following_root(data, keys)  # [*B, T]
     new_next = ~same
     roots = data.select(*keys).reshape(-1)  # [N]
