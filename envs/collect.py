@@ -1,7 +1,7 @@
 """`expertad-collect`: log demonstrator episodes as a dataset (docs/dataset.md).
 
 expertad-collect --scenario highway,merge --episodes 100 --seed 0 --out data/demo [--workers 2]
-                 [--demonstrator rule|lookahead] [--force] [--per-group] [--backend local|ray] [--ray-address ADDR]
+                 [--demonstrator teacher|rule|search|lookahead] [--force] [--per-group] [--backend local|ray] [--ray-address ADDR]
 
 With `--per-group`, `--episodes` counts per skill group (envs.scenarios: overtake, merge, give_way,
 navigation, emergency_brake), split evenly over the group's scenarios in the list (the first ones
@@ -33,6 +33,7 @@ from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
 from envs.dataset import prepare_out, write_dataset
+from envs.demonstrator import DEMONSTRATOR_KINDS, teacher_kind
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.exits import run_interruptible
 from envs.make import make_env
@@ -43,7 +44,7 @@ from expertad.errors import EXIT_BAD_INPUT, InputError
 _ENVS: dict[tuple[str, str], Any] = {}
 
 
-def collect_episode(scenario: str, seed: int, demonstrator: str = "rule") -> TensorDictBase:
+def collect_episode(scenario: str, seed: int, demonstrator: str = "teacher") -> TensorDictBase:
     """One demonstrator episode of `scenario` with env seed `seed`, TED layout [T]."""
     key = (scenario, demonstrator)
     if key not in _ENVS:
@@ -192,7 +193,7 @@ def episodes_per_scenario(scenarios: list[str], episodes: int, per_group: bool =
 
 
 def collect(
-    scenarios: list[str], episodes: int, seed: int, out: str, *, workers: int = 1, demonstrator: str = "rule",
+    scenarios: list[str], episodes: int, seed: int, out: str, *, workers: int = 1, demonstrator: str = "teacher",
     force: bool = False, progress: bool = True, per_group: bool = False, backend: str = "local",
     ray_address: str = "",
 ) -> dict[str, Any]:
@@ -209,6 +210,8 @@ def collect(
         raise InputError(f"--workers must be >= 1, got {workers}")
     if backend not in BACKENDS:
         raise InputError(f"--backend {backend!r}: expected {' | '.join(BACKENDS)}")
+    if demonstrator not in DEMONSTRATOR_KINDS:
+        raise InputError(f"--demonstrator {demonstrator!r}: expected one of {', '.join(DEMONSTRATOR_KINDS)}")
     if backend == "ray":
         import_ray()  # not installed: one line, before anything is collected
     counts = episodes_per_scenario(scenarios, episodes, per_group)
@@ -223,6 +226,8 @@ def collect(
         "seeds": {name: [s for n, s, _ in results if n == name] for name in scenarios},
         "episode_index": [{"episode": i, "scenario": n, "seed": s} for i, (n, s, _) in enumerate(results)],
         "demonstrator": demonstrator,
+        "demonstrator_per_scenario": {name: teacher_kind(name) if demonstrator == "teacher" else demonstrator
+                                      for name in scenarios},
         "recipe": {"episodes": episodes, "per_group": per_group, "episodes_per_scenario": counts,
                    "first_seed": seed},
         "future_targets": "future_ego/future_agents at t+1,t+2,t+3 s in the ego frame at t; past the episode "
@@ -240,7 +245,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1,
                     help="spawned processes (local), or CPUs of the local Ray / episodes in flight (ray)")
     add_backend_arguments(ap, same="same dataset")
-    ap.add_argument("--demonstrator", choices=("rule", "lookahead"), default="rule")
+    ap.add_argument("--demonstrator", choices=DEMONSTRATOR_KINDS, default="teacher",
+                    help="who drives (envs.demonstrator): teacher = each scenario's teacher (rule or search)")
     ap.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
     ap.add_argument("--per-group", action="store_true",
                     help="--episodes per skill group, split over the group's scenarios (a dataset balanced by skill)")

@@ -21,7 +21,9 @@ warnings.filterwarnings("ignore", category=DeprecationWarning)
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("ds") / "demo"
-    manifest = collect(["intersection"], 2, 5, str(out), workers=1, progress=False)
+    # the rule driver: these tests are about the dataset, and it is the cheap driver (the teacher
+    # of intersection is the search, 1 s per decision)
+    manifest = collect(["intersection"], 2, 5, str(out), workers=1, progress=False, demonstrator="rule")
     return out, manifest
 
 
@@ -178,10 +180,19 @@ def test_expected_shapes(dataset):
         load_dataset(out, expected_shapes={"lidar": (16,)})
 
 
+def test_manifest_names_who_drove(dataset, tmp_path):
+    assert dataset[1]["demonstrator"] == "rule" and dataset[1]["demonstrator_per_scenario"] == {"intersection": "rule"}
+    manifest = collect(["merge"], 1, 0, str(tmp_path / "t"), progress=False)  # the default: each scenario's teacher
+    assert manifest["demonstrator"] == "teacher" and manifest["demonstrator_per_scenario"] == {"merge": "rule"}
+    with pytest.raises(ValueError, match="--demonstrator 'oracle'"):
+        collect(["merge"], 1, 0, str(tmp_path / "o"), demonstrator="oracle")
+    assert not (tmp_path / "o").exists()  # refused before anything is written
+
+
 def test_two_workers_collect_the_same_episodes(dataset, tmp_path):
     """Seed ranges per worker: the parallel collection equals the serial one, episode by episode."""
     out, manifest = dataset
-    collect(["intersection"], 2, 5, str(tmp_path / "par"), workers=2, progress=False)
+    collect(["intersection"], 2, 5, str(tmp_path / "par"), workers=2, progress=False, demonstrator="rule")
     serial = load_dataset(out, val_fraction=0.0).train
     parallel = load_dataset(tmp_path / "par", val_fraction=0.0).train
     assert serial.batch_size == parallel.batch_size

@@ -77,9 +77,9 @@ def test_demonstrator_two_episodes_writes_every_json_key(tmp_path, capsys):
     assert main(["--policy", "demonstrator", "--scenarios", "highway", "--episodes", "2", *SHORT,
                  "--json", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "Table 1" in printed and "demonstrator(rule)" in printed
+    assert "Table 1" in printed and "demonstrator(teacher)" in printed
     results = json.loads(out.read_text())
-    policy = results["policies"]["demonstrator(rule)"]
+    policy = results["policies"]["demonstrator(teacher)"]
     for level in (policy["scenarios"]["highway"], policy["groups"]["overtake"], policy["overall"]):
         assert SUMMARY_KEYS <= set(level), SUMMARY_KEYS - set(level)
         assert level["episodes"] == 2
@@ -114,7 +114,7 @@ def test_markdown_table_shape(compared):
     text = (out / "r.md").read_text()
     assert "| policy | episodes | DS ↑ | SR ↑ | CR ↓ | RC ↑ |" in text
     assert "| policy | overtake | give_way | overall |" in text  # Table 2, skill-group order
-    assert "Paired comparison" in text and "| demonstrator(rule) | best.pt | 4 |" in text
+    assert "Paired comparison" in text and "| demonstrator(teacher) | best.pt | 4 |" in text
     assert "Expert usage" in text
 
 
@@ -138,7 +138,7 @@ def test_worker_processes_give_the_same_episode(tmp_path):
     out = tmp_path / "w2.json"
     assert main(["--policy", "demonstrator", "--scenarios", "highway", "--episodes", "1", "--seed", "3",
                  "--override", "duration=2", "--no-progress", "--workers", "2", "--json", str(out)]) == 0
-    pooled = json.loads(out.read_text())["policies"]["demonstrator(rule)"]["episode_records"]
+    pooled = json.loads(out.read_text())["policies"]["demonstrator(teacher)"]["episode_records"]
     inline = run_episode(EpisodeTask(PolicySpec("d", "demonstrator"), "highway", 3, (("duration", 2),)))
     assert len(pooled) == 1 and pooled[0]["seed"] == 3
     assert pooled[0]["speeds"] == pytest.approx(inline.speeds) and pooled[0]["rewards"] == pytest.approx(inline.rewards)

@@ -146,7 +146,8 @@ def train(cfg: DictConfig) -> dict:
                                                   int(cfg.dagger.seed) + 100_000 * r, int(cfg.dagger.max_steps),
                                                   float(cfg.loss.gamma), first_episode_id=10_000_000 * (r + 1),
                                                   backend=str(cfg.dagger.backend), workers=int(cfg.dagger.workers),
-                                                  ray_address=str(cfg.dagger.ray_address or ""))
+                                                  ray_address=str(cfg.dagger.ray_address or ""),
+                                                  demonstrator=str(cfg.dagger.demonstrator))
                 save_part(part, dagger_dir / f"round_{r}.pt")
                 for _ in range(int(cfg.dagger.repeat)):  # oversampling of the learner-visited states
                     train_data.add(part)

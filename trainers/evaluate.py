@@ -26,6 +26,7 @@ from typing import Any
 import torch
 import yaml
 
+from envs.demonstrator import DEMONSTRATOR_KINDS
 from envs.exits import run_interruptible
 from envs.make import scenario_config
 from envs.parallel import add_backend_arguments, import_ray
@@ -106,8 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="names for the checkpoints in the tables, one per --checkpoint (default: their paths)")
     ap.add_argument("--policy", choices=["demonstrator"], default=None,
                     help="also (or only) evaluate the demonstrator, listed first (the baseline of the paired tests)")
-    ap.add_argument("--demonstrator-kind", choices=["rule", "lookahead"], default="rule",
-                    help="which demonstrator --policy demonstrator runs (envs.demonstrator.make_demonstrator)")
+    ap.add_argument("--demonstrator-kind", choices=list(DEMONSTRATOR_KINDS), default="teacher",
+                    help="which demonstrator --policy demonstrator runs (envs.demonstrator.make_demonstrator; "
+                         "teacher: each scenario's teacher, the rule driver or the search)")
     ap.add_argument("--scenarios", default=None, help="comma-separated scenario names (default: all, grouped by skill)")
     ap.add_argument("--episodes", type=int, default=10, help="episodes per scenario and policy")
     ap.add_argument("--seed", type=int, default=1000, help="episode i is reset with seed S+i, for every policy")

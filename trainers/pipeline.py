@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         _run(_console("expertad-collect") + [
             "--scenario", args.scenarios, "--episodes", str(args.episodes), "--seed", str(args.seed),
             "--out", str(data), "--workers", str(args.workers),
-        ], "1/4 collect the demo dataset with the rule demonstrator")
+        ], "1/4 collect the demo dataset with the teacher (on highway and merge: the rule driver)")
     else:
         print(f"== 1/4 demo dataset exists: {data}")
 

@@ -12,6 +12,7 @@ data:
     per_group: true       # give_way 30 x 2, merge / navigation / emergency_brake 60 each)
     seed: 0               # episode i of a scenario uses seed i (test seeds are 1000..)
     workers: 2
+    demonstrator: rule    # the shipped policies' data (bc_all_scenarios_teacher: the search teaches where it must)
 train:
   epochs: 20
   batch_size: 64
@@ -21,6 +22,7 @@ dagger:
   epochs: 3               # epochs on the aggregate after each round
   max_steps: 40           # longer than every scenario's episode
   eval_episodes: 5        # closed-loop check per scenario after the BC epochs and each round (seeds 200000..)
+  demonstrator: rule      # who labels the learner's states (as the data)
 num_threads: 1
 logger:
   exp_name: bc_all_scenarios

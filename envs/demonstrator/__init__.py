@@ -1,10 +1,10 @@
 """Demonstrator drivers that label states with one of the 5 meta-actions.
 
-`make_demonstrator(scenario_name, kind="rule"|"lookahead", seed=None)` returns an object with
+`make_demonstrator(scenario_name, kind="rule"|"lookahead"|"search"|"teacher", seed=None)` returns an object with
 `reset()` and `act(env_unwrapped) -> int`, an index into 0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT,
 3 FASTER, 4 SLOWER that is always in `env_unwrapped.action_type.get_available_actions()`.
 
-RuleDemonstrator (default, "rule")
+RuleDemonstrator ("rule", the default of make_demonstrator and make_env)
     An IDM/MOBIL-style driver. IDM (Treiber et al. 2000) proposes the longitudinal meta-action
     from the gap and closing speed to the leader of the lane; MOBIL (Kesting et al. 2007) proposes
     lane changes when the IDM acceleration gained in a side lane exceeds a threshold and the new
@@ -26,29 +26,49 @@ LookaheadDemonstrator ("lookahead", privileged)
     ties and serves as the default continuation. Slower (tens of simulator copies per decision)
     but stronger.
 
-Modules: `params` (DriverParams, SCENARIO_PARAMS), `prediction` (the other vehicles' and the ego's predicted
-motion), `rule` (RuleDemonstrator), `lookahead` (LookaheadDemonstrator).
+SearchDemonstrator ("search", privileged)
+    The rule driver, overruled by a beam search on copies of the simulator (other vehicles react as
+    they will) where its action is clearly worse: a crash, a dead end (no hold / brake escape from the
+    plan's end), or more than 10 m less progress (envs.demonstrator.search). 0.3-2 s per decision.
 
-Neither driver draws random numbers from the simulator's generators, so labelling a state (e.g.
+"teacher"
+    Each scenario's teacher (params.TEACHER_KINDS): the rule driver where it meets the teacher
+    targets, the search where it does not (highway-dense, exit, roundabout, intersection). The
+    default of data collection, DAgger labelling and the evaluation's demonstrator baseline.
+
+Modules: `params` (DriverParams, SCENARIO_PARAMS, TEACHER_KINDS), `prediction` (the other vehicles' and the
+ego's predicted motion), `rule` (RuleDemonstrator), `lookahead` (LookaheadDemonstrator), `search`
+(SearchDemonstrator, SearchParams).
+
+No driver draws random numbers from the simulator's generators, so labelling a state (e.g.
 `make_env(..., expert_labels=True)`) never changes the episode that follows.
 """
 
 from __future__ import annotations
 
 from envs.demonstrator.lookahead import LookaheadDemonstrator
-from envs.demonstrator.params import SCENARIO_PARAMS, DriverParams
+from envs.demonstrator.params import SCENARIO_PARAMS, TEACHER_KINDS, DriverParams, teacher_kind
 from envs.demonstrator.rule import RuleDemonstrator
+from envs.demonstrator.search import SearchDemonstrator, SearchParams
 from envs.scenarios import get_scenario
 from expertad.errors import InputError
 
-__all__ = ["make_demonstrator", "RuleDemonstrator", "LookaheadDemonstrator", "DriverParams", "SCENARIO_PARAMS"]
+__all__ = ["make_demonstrator", "RuleDemonstrator", "LookaheadDemonstrator", "SearchDemonstrator", "SearchParams",
+           "DriverParams", "SCENARIO_PARAMS", "DEMONSTRATOR_KINDS", "TEACHER_KINDS", "teacher_kind"]
+
+DEMONSTRATOR_KINDS = ("rule", "lookahead", "search", "teacher")
 
 
-def make_demonstrator(scenario_name: str, kind: str = "rule", seed: int | None = None) -> RuleDemonstrator | LookaheadDemonstrator:
-    """The demonstrator for `scenario_name`; `kind` is "rule" (default) or "lookahead"."""
+def make_demonstrator(scenario_name: str, kind: str = "rule",
+                      seed: int | None = None) -> RuleDemonstrator | LookaheadDemonstrator | SearchDemonstrator:
+    """The demonstrator for `scenario_name`; `kind` is one of DEMONSTRATOR_KINDS ("rule" by default)."""
     get_scenario(scenario_name)  # InputError naming the valid scenarios
+    if kind == "teacher":
+        kind = teacher_kind(scenario_name)
     if kind == "rule":
         return RuleDemonstrator(scenario_name, seed=seed)
     if kind == "lookahead":
         return LookaheadDemonstrator(scenario_name, seed=seed)
-    raise InputError(f"unknown demonstrator kind {kind!r}; expected 'rule' or 'lookahead'")
+    if kind == "search":
+        return SearchDemonstrator(scenario_name, seed=seed)
+    raise InputError(f"unknown demonstrator kind {kind!r}; expected one of {', '.join(DEMONSTRATOR_KINDS)}")

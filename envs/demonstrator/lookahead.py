@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.demonstrator.rule import RuleDemonstrator
+from envs.demonstrator.rule import RuleDemonstrator, nothing_to_decide
 from envs.scenarios import get_scenario
 from expertad.contract import Action
 
@@ -50,9 +50,9 @@ class LookaheadDemonstrator:
 
     def act(self, env_unwrapped: Any) -> int:
         env = env_unwrapped
+        if (trivial := nothing_to_decide(env)) is not None:
+            return trivial
         avail = list(env.action_type.get_available_actions())
-        if env.vehicle is None or env.vehicle.crashed:
-            return Action.IDLE if Action.IDLE in avail else avail[0]
         default = self.rule.act(env)
         best_key, best_action = None, default
         for first in avail:

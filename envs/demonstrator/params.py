@@ -49,3 +49,24 @@ SCENARIO_PARAMS: dict[str, DriverParams] = {
                                sibling_lanes=True),
     "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
 }
+
+
+# The project's teacher (`make_demonstrator(name, kind="teacher")`, the default of data collection and
+# DAgger labelling): the rule driver where it meets the teacher targets on held-out seeds, the search
+# (the rule driver overruled by a beam search on simulator copies, envs.demonstrator.search) where it
+# does not. docs/demonstrator.md has the measurements behind each choice.
+TEACHER_KINDS: dict[str, str] = {
+    "highway": "rule",
+    "highway-dense": "search",
+    "emergency-brake": "rule",
+    "merge": "rule",
+    "exit": "search",
+    "two-way": "rule",
+    "roundabout": "search",
+    "intersection": "search",
+}
+
+
+def teacher_kind(scenario_name: str) -> str:
+    """The demonstrator kind that teaches `scenario_name` (TEACHER_KINDS; "rule" for a scenario not listed)."""
+    return TEACHER_KINDS.get(scenario_name, "rule")

@@ -14,6 +14,15 @@ from envs.scenarios import get_scenario
 from expertad.contract import Action
 
 
+def nothing_to_decide(env: Any) -> int | None:
+    """The action for a state with no decision to make (no ego, or it has crashed): IDLE where available;
+    None when there is a decision to make."""
+    if env.vehicle is None or env.vehicle.crashed:
+        avail = list(env.action_type.get_available_actions())
+        return Action.IDLE if Action.IDLE in avail else avail[0]
+    return None
+
+
 class RuleDemonstrator:
     """IDM/MOBIL rule driver with a predictive TTC safety check (see the envs.demonstrator docstring)."""
 
@@ -325,9 +334,9 @@ class RuleDemonstrator:
 
     def act(self, env_unwrapped: Any) -> int:
         env = env_unwrapped
+        if (trivial := nothing_to_decide(env)) is not None:
+            return trivial
         avail = list(env.action_type.get_available_actions())
-        if env.vehicle is None or env.vehicle.crashed:
-            return Action.IDLE if Action.IDLE in avail else avail[0]
         fpa = int(env.config["simulation_frequency"] // env.config["policy_frequency"])
         dt = 1.0 / env.config["simulation_frequency"]
         proposals = self._proposals(env, avail)

@@ -65,6 +65,7 @@ class BCDefaultDataConfig:
     seed: int = 1000
     workers: int = 1
     per_group: bool = False  # episodes per skill group instead of per scenario (expertad-collect --per-group)
+    demonstrator: str = "teacher"  # who drives: envs.demonstrator.DEMONSTRATOR_KINDS (teacher: each scenario's)
 
 
 @dataclass
@@ -108,6 +109,7 @@ class DAggerConfig:
     seed: int = 50000
     max_steps: int = 40  # per roll-out
     repeat: int = 1  # each round's states enter the aggregate this many times (oversampling)
+    demonstrator: str = "teacher"  # who labels the visited states: envs.demonstrator.DEMONSTRATOR_KINDS
     eval_episodes: int = 0  # closed-loop check per scenario after the BC epochs and each round (0 = off)
     eval_seed: int = 200000  # first seed of the checks (a range of its own)
     eval_scenarios: Optional[list[str]] = None  # null: dagger.scenarios

@@ -14,6 +14,7 @@ from typing import Any, Callable, Mapping
 
 from expertad.errors import InputError
 from envs.make import scenario_config
+from envs.demonstrator import DEMONSTRATOR_KINDS
 from envs.scenarios import get_scenario
 from policies.models import model_config
 from trainers.config.renames import renamed_key_problems
@@ -170,15 +171,23 @@ def _bc(c: _Checker) -> None:
         if _get(c.cfg, "dagger.eval_scenarios") is not None:
             c.scenarios("dagger.eval_scenarios")
         _dagger_backend(c)
+        _demonstrator_kind(c, "dagger.demonstrator")
     if _get(c.cfg, "data.path") is None:
         c.scenarios("data.default.scenarios")
         c.need("data.default.episodes",
                ((lambda v: is_int(v) and v >= 2), "an integer >= 2 (episodes are split into train and validation)"))
         c.need("data.default.workers", int_at_least(1))
+        _demonstrator_kind(c, "data.default.demonstrator")
     elif _get(c.cfg, "data.path") == []:
         c.problems.append("data.path=[]: expected a dataset folder or a non-empty list of them")
     model = _get(c.cfg, "model")
     c.model(None if model is _MISSING else model, "model")
+
+
+def _demonstrator_kind(c: _Checker, dotted: str) -> None:
+    """A demonstrator kind of envs.demonstrator (a config written before the key existed: the default)."""
+    if _get(c.cfg, dotted) is not _MISSING:
+        c.need(dotted, ((lambda v: v in DEMONSTRATOR_KINDS), " | ".join(DEMONSTRATOR_KINDS)))
 
 
 def _dagger_backend(c: _Checker) -> None:

@@ -35,7 +35,7 @@ class PolicySpec:
     label: str
     kind: str  # "demonstrator" | "checkpoint"
     path: str | None = None
-    demonstrator: str = "rule"  # the demonstrator's kind: "rule" | "lookahead"
+    demonstrator: str = "teacher"  # the demonstrator's kind, one of envs.demonstrator.DEMONSTRATOR_KINDS
 
 
 @dataclass(frozen=True)

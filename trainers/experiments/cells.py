@@ -36,7 +36,7 @@ from trainers.evaluation.metrics import (
 from trainers.evaluation.runner import PolicySpec, evaluate_policies
 from trainers.evaluation.stats import percentile
 from trainers.experiments.costs import checkpoint_cost
-from trainers.experiments.spec import Plan, short_hash
+from trainers.experiments.spec import Plan, experiment_demonstrator, short_hash
 from trainers.rl.loop import train_ppo
 
 __all__ = ["Cell", "make_cells", "compose", "run_cell", "sha256_of", "hydra_value", "flatten"]
@@ -116,6 +116,7 @@ def make_cells(plan: Plan) -> list[Cell]:
     data_value = data_paths[0] if len(data_paths) == 1 else data_paths
     shared = [f"{k}={hydra_value(v)}" for k, v in flatten(recipe["bc"]).items()]
     shared += [f"dagger.{k}={hydra_value(v)}" for k, v in recipe["dagger"].items()]
+    shared.append(f"dagger.demonstrator={experiment_demonstrator(recipe['data']['collect'])}")
     ppo_frames = int(recipe["ppo"]["total_frames"])
     base_ppo = compose("ppo_finetune", ["init=placeholder.pt"]) if ppo_frames > 0 else None
     cells = []

@@ -31,7 +31,7 @@ from trainers.experiments import plots
 from trainers.experiments.cells import Cell, compose, make_cells, run_cell
 from trainers.experiments.costs import config_cost, interleaved_latency
 from trainers.experiments.estimate import estimate, format_duration
-from trainers.experiments.spec import ConfigError, Plan, resolve_plan
+from trainers.experiments.spec import ConfigError, Plan, experiment_demonstrator, resolve_plan
 from trainers.experiments.stats import combine, evaluate_claim, mutual_information
 from trainers.experiments.store import ResultStore, atomic_write_text, dumps
 from trainers.experiments.tables import markdown_table
@@ -94,7 +94,7 @@ def _ensure_dataset(plan: Plan) -> None:
     _say(f"collecting {c['episodes']} episodes {'per skill group' if per_group else 'per scenario'} of "
          f"{len(c['scenarios'])} scenarios (seed {c['seed']}) -> {out}")
     collect(list(c["scenarios"]), int(c["episodes"]), int(c["seed"]), str(out), workers=int(c["workers"]),
-            progress=plan.progress, per_group=per_group)
+            progress=plan.progress, per_group=per_group, demonstrator=experiment_demonstrator(c))
 
 
 def _run_cells(plan: Plan, todo: list[Cell], store: ResultStore, est: dict[str, Any]) -> None:

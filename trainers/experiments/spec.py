@@ -36,9 +36,17 @@ def short_hash(obj: Any, n: int = 10) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:n]
 
 
+def experiment_demonstrator(collect: dict[str, Any]) -> str:
+    """Who drives and labels an experiment's data: `data.collect.demonstrator`, by default the rule driver
+    (the driver of every committed result; `teacher` makes the search teach where envs.demonstrator says)."""
+    return str(collect.get("demonstrator", "rule"))
+
+
 def dataset_dir(collect: dict[str, Any]) -> Path:
     """Where a collected dataset lives: one folder per (scenarios, episodes, seed), shared by experiments."""
     key = {k: collect[k] for k in ("scenarios", "episodes", "seed")}
+    if experiment_demonstrator(collect) != "rule":  # (the rule driver's folders keep their names)
+        key["demonstrator"] = experiment_demonstrator(collect)
     if collect.get("per_group"):  # (the key of a per-scenario spec is as before: its folder is reused)
         key["per_group"] = True
     tag = "g" if collect.get("per_group") else "e"

@@ -26,26 +26,27 @@ __all__ = ["dagger_rollouts", "save_part", "load_part"]
 
 def dagger_rollouts(actor, scenarios: Iterable[str], episodes: int, seed: int, max_steps: int, gamma: float,
                     first_episode_id: int, *, backend: str = "local", workers: int = 1,
-                    ray_address: str = "") -> tuple[TensorDict, dict[str, float]]:
+                    ray_address: str = "", demonstrator: str = "teacher") -> tuple[TensorDict, dict[str, float]]:
     """Roll the learner out (deterministic) and label every visited state with `expert_action`.
 
     Targets of a visited state: `action` = the demonstrator's choice there. The waypoint targets are
     the roll-out's own future ego positions (envs.dataset.add_bc_targets) but are kept only where the
     learner did what the demonstrator would have done (elsewhere the logged future is the learner's,
-    not the teacher's, so `future_ego_mask` is False there). Returns (training view, stats).
+    not the teacher's, so `future_ego_mask` is False there). `demonstrator`: the labelling kind
+    (envs.demonstrator.make_demonstrator; "teacher" = each scenario's teacher). Returns (training view, stats).
     Episode e of scenario i has env seed `seed + 1000 i + e`; the episode ids count up from
     `first_episode_id` in that order, whatever the backend.
     """
     check_backend(backend, workers)
-    tasks = [(name, int(seed) + 1000 * s_i + e, first_episode_id + s_i * episodes + e, int(max_steps), float(gamma))
-             for s_i, name in enumerate(scenarios) for e in range(episodes)]
+    tasks = [(name, int(seed) + 1000 * s_i + e, first_episode_id + s_i * episodes + e, int(max_steps), float(gamma),
+              str(demonstrator)) for s_i, name in enumerate(scenarios) for e in range(episodes)]
     labelled = []
     was_training = actor.training
     actor.eval()
     try:
         if backend == "local" and workers == 1:  # in this process, one episode after the other
-            for name, env_seed, ep_id, _, _ in tasks:
-                labelled.append(labelled_episode(actor, name, env_seed, max_steps, gamma, ep_id))
+            for name, env_seed, ep_id, _, _, kind in tasks:
+                labelled.append(labelled_episode(actor, name, env_seed, max_steps, gamma, ep_id, kind))
         else:
             for packed, facts in map_tasks(remote_episode, tasks, backend=backend, workers=workers,
                                            ray_address=ray_address, shared=actor_payload(actor), setup=one_thread):

@@ -37,10 +37,11 @@ def episode_rollout(env, policy, max_steps: int) -> TensorDictBase:
 
 
 def labelled_episode(actor, scenario: str, seed: int, max_steps: int, gamma: float,
-                     episode_id: int) -> tuple[TensorDict, dict[str, int]]:
+                     episode_id: int, demonstrator: str = "teacher") -> tuple[TensorDict, dict[str, int]]:
     """(training view, {"crashed", "agree", "steps"}) of one deterministic roll-out of `actor` (in
-    eval mode) on `scenario` with env seed `seed`; targets as in `dagger_rollouts`."""
-    env = make_env(scenario, seed=int(seed), expert_labels=True)
+    eval mode) on `scenario` with env seed `seed`, labelled by the `demonstrator` kind
+    (envs.demonstrator.make_demonstrator); targets as in `dagger_rollouts`."""
+    env = make_env(scenario, seed=int(seed), expert_labels=True, demonstrator=demonstrator)
     try:
         roll = episode_rollout(env, actor, max_steps)
     finally:
@@ -92,10 +93,11 @@ def _actor_of(payload: dict[str, Any]):
     return _ACTORS[key]
 
 
-def remote_episode(task: tuple[str, int, int, int, float], payload: dict[str, Any]) -> tuple[PackedView, dict[str, int]]:
-    """`labelled_episode` in a worker: task (scenario, seed, episode id, max_steps, gamma)."""
-    scenario, seed, episode_id, max_steps, gamma = task
-    view, facts = labelled_episode(_actor_of(payload), scenario, seed, max_steps, gamma, episode_id)
+def remote_episode(task: tuple[str, int, int, int, float, str],
+                   payload: dict[str, Any]) -> tuple[PackedView, dict[str, int]]:
+    """`labelled_episode` in a worker: task (scenario, seed, episode id, max_steps, gamma, demonstrator)."""
+    scenario, seed, episode_id, max_steps, gamma, demonstrator = task
+    view, facts = labelled_episode(_actor_of(payload), scenario, seed, max_steps, gamma, episode_id, demonstrator)
     return pack_view(view), facts
 
 

@@ -59,7 +59,7 @@ def ensure_default_dataset(cfg) -> Path:
     print(f"[bc] no data.path given: collecting the default dataset into {out} "
           f"({', '.join(d.scenarios)}, {d.episodes} episodes {'per skill group' if per_group else 'each'})")
     collect(list(d.scenarios), episodes=int(d.episodes), seed=int(d.seed), out=str(out), workers=int(d.workers),
-            per_group=per_group)
+            per_group=per_group, demonstrator=str(d.get("demonstrator", "teacher")))
     return out
 
 

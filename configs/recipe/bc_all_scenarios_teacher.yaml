@@ -1,0 +1,29 @@
+# @package _global_
+# The all-scenario recipe with the project's teacher (envs.demonstrator TEACHER_KINDS: the search in
+# highway-dense, exit, roundabout and intersection, the rule driver elsewhere), on 100 episodes per skill group.
+#   python trainers/bc.py recipe=bc_all_scenarios_teacher run_dir=runs/all8t/expert-ads            # Expert-ADS
+#   python trainers/bc.py recipe=bc_all_scenarios_teacher model=dense run_dir=runs/all8t/dense-ads # DenseADS
+# Then part 2: python trainers/ppo_finetune.py recipe=ppo_all_scenarios init=RUN_DIR/checkpoints/best.pt ...
+data:
+  path: null              # the dataset below, collected by the first run that needs it, then reused
+  default:
+    out: data/all8_teacher_g100
+    scenarios: [highway, highway-dense, merge, roundabout, intersection, exit, two-way, emergency-brake]
+    episodes: 100         # per skill group (5 groups: 500 episodes; overtake 34 + 33 + 33,
+    per_group: true       # give_way 50 x 2, merge / navigation / emergency_brake 100 each)
+    seed: 0               # episode i of a scenario uses seed i (test seeds are 1000..)
+    workers: 2
+    demonstrator: teacher
+train:
+  epochs: 20
+  batch_size: 64
+dagger:
+  rounds: 4               # after the 20 BC epochs, in the same command
+  episodes: 6             # learner roll-outs per scenario and round (seeds 50000 + 100000 r ..)
+  epochs: 3               # epochs on the aggregate after each round
+  max_steps: 40           # longer than every scenario's episode
+  eval_episodes: 5        # closed-loop check per scenario after the BC epochs and each round (seeds 200000..)
+  demonstrator: teacher   # who labels the learner's states (as the data)
+num_threads: 1
+logger:
+  exp_name: bc_all_scenarios_teacher

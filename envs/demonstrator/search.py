@@ -1,0 +1,212 @@
+"""`SearchDemonstrator`: the rule driver, overruled by a privileged beam search where it falls short.
+
+The search plans on copies of the simulator itself, so the other vehicles react to the ego exactly as
+they will (highway-env's IDM / MOBIL traffic is deterministic once spawned). What the copies do not
+know: vehicles that enter later (the copies are stepped as `AbstractEnv._simulate`, without
+intersection-v0's spawning), and random route choices at a branch, which each copy draws from its own
+fixed-seed generator, never from the simulator's (labelling a state never changes the episode).
+
+For every available first action, a beam of `SearchParams.beam` plans is grown `depth` decisions deep
+over every available action. A plan is worth the distance the ego drives along its road (its progress:
+speed integrated over time), plus `goal_bonus` once the scenario's goal is reached, minus
+`lane_cost` metres per lane change still needed to reach the exit (exit). A plan whose simulated ego
+crashes is worth `CRASH_VALUE` plus 10 per second it lasted (a later crash is the lesser evil); a plan
+from whose end neither holding nor braking for `fallback` more decisions avoids a crash loses
+`DEAD_END_COST` (it drives into a trap the horizon does not show), and a dead end is kept in the beam
+only where no other plan is left (`_select`). The first action of the best plan
+is taken, unless the rule driver's action is within `tolerance` of it: then the rule driver's (its
+style, keep-right and gap choice, is kept wherever the search does not find it clearly worse).
+
+Cost: 40-120 one-decision simulator copies per decision, with their fallbacks; docs/demonstrator.md has the
+measured cost per scenario (a median of 1.0-1.8 s per decision on a shared 2-core machine).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from envs.demonstrator.rule import RuleDemonstrator, nothing_to_decide
+from envs.scenarios import get_scenario
+from expertad.contract import Action
+
+CRASH_VALUE = -1.0e4  # plan value of a crash at t = 0 [m-equivalent]
+DEAD_END_COST = 5.0e3  # subtracted when no fallback from the plan's end avoids a crash
+
+
+@dataclass(frozen=True)
+class SearchParams:
+    """Tunable parameters of the search (units in brackets)."""
+
+    depth: int = 3  # [decisions] searched
+    beam: int = 1  # plans kept per first action at each depth
+    fallback: int = 3  # [decisions] of holding / braking after a plan that must stay crash-free
+    tolerance: float = 10.0  # [m] the rule driver's action is kept when this close to the best plan
+    goal_bonus: float = 500.0  # [m-equivalent] for reaching the scenario's goal within the plan
+    lane_cost: float = 60.0  # [m] per lane change still needed to reach the exit lane (exit)
+
+
+class _Plan:
+    __slots__ = ("sim", "actions", "progress", "crash_time", "value")
+
+    def __init__(self, sim: Any, actions: list[int], progress: float, crash_time: float | None) -> None:
+        self.sim, self.actions, self.progress, self.crash_time = sim, actions, progress, crash_time
+        self.value = -math.inf
+
+
+class SearchDemonstrator:
+    """The rule driver, overruled by a beam search on simulator copies (see the module docstring)."""
+
+    kind = "search"
+
+    def __init__(self, scenario_name: str, seed: int | None = None, params: SearchParams | None = None):
+        self.scenario = get_scenario(scenario_name)
+        self.rule = RuleDemonstrator(scenario_name, seed=seed)
+        self.params = params or SearchParams()
+        self.seed = seed
+        self.overruled = 0  # decisions where the search took another action than the rule driver
+        self.decisions = 0
+
+    def reset(self) -> None:
+        self.rule.reset()
+
+    # ------------------------------------------------------------------ simulation
+    def _fork(self, env: Any) -> Any:
+        """A copy of `env` that shares its (immutable) road network and draws from its own generator."""
+        memo = {id(env.road.network): env.road.network}
+        sim = copy.deepcopy(env, memo)
+        rng = np.random.default_rng(0 if self.seed is None else self.seed)
+        sim.np_random = rng
+        sim.road.np_random = rng
+        return sim
+
+    @staticmethod
+    def _advance(sim: Any, action: int) -> float:
+        """One decision of `action` on `sim` (as AbstractEnv.step, without observation and reward);
+        the distance the ego drove [m]."""
+        frames = int(sim.config["simulation_frequency"] // sim.config["policy_frequency"])
+        dt = 1.0 / sim.config["simulation_frequency"]
+        driven = 0.0
+        sim.time += 1.0 / sim.config["policy_frequency"]
+        for frame in range(frames):
+            if sim.steps % frames == 0:
+                sim.action_type.act(action)
+            sim.road.act()
+            sim.road.step(dt)
+            sim.steps += 1
+            driven += max(float(sim.vehicle.speed), 0.0) * dt
+            if sim.vehicle.crashed:
+                break
+        return driven
+
+    def _child(self, plan: _Plan, action: int) -> _Plan:
+        sim = self._fork(plan.sim)
+        driven = self._advance(sim, action)
+        crash = float(sim.time) if sim.vehicle.crashed else None
+        return _Plan(sim, plan.actions + [action], plan.progress + driven, crash)
+
+    # ------------------------------------------------------------------ value
+    def _lanes_to_exit(self, sim: Any) -> int:
+        if self.scenario.goal_kind != "exit":
+            return 0
+        ego = sim.vehicle
+        _from, _to, _id = ego.target_lane_index
+        if _from in ("0", "1"):
+            return len(sim.road.network.graph["1"]["2"]) - 1 - _id
+        return 0
+
+    def _goal(self, sim: Any) -> bool:
+        ego = sim.vehicle
+        kind = self.scenario.goal_kind
+        if kind == "exit":
+            index = tuple(ego.lane_index)
+            return index[:2] == ("2", "exit") or index == ("1", "2", sim.config["lanes_count"])
+        if kind == "arrival" and hasattr(sim, "has_arrived"):
+            return bool(sim.has_arrived(ego))
+        return False
+
+    def _value(self, plan: _Plan) -> float:
+        p = self.params
+        if plan.crash_time is not None:
+            return CRASH_VALUE + 10.0 * plan.crash_time
+        value = plan.progress
+        if self._goal(plan.sim):
+            value += p.goal_bonus
+        elif self.scenario.goal_kind == "exit":
+            if plan.sim.vehicle.lane_index[0] in ("2", "3"):  # drove past the exit on the highway
+                value -= p.goal_bonus
+            else:
+                value -= p.lane_cost * self._lanes_to_exit(plan.sim)
+        return value
+
+    def _has_fallback(self, plan: _Plan) -> bool:
+        """Some hold / brake continuation of `fallback` decisions from the plan's end is crash-free."""
+        if self.params.fallback <= 0 or self._goal(plan.sim):
+            return True
+        for action in (Action.SLOWER, Action.IDLE):
+            sim = self._fork(plan.sim)
+            for _ in range(self.params.fallback):
+                self._advance(sim, action)
+                if sim.vehicle.crashed:
+                    break
+            else:
+                return True
+        return False
+
+    # ------------------------------------------------------------------ decision
+    def _select(self, plans: list[_Plan], k: int) -> list[_Plan]:
+        """The `k` most valuable plans that are not dead ends (a crash-free fallback exists from their
+        end); where fewer exist, the best of the rest, valued with their crash or dead-end cost."""
+        for plan in plans:
+            plan.value = self._value(plan)
+        plans.sort(key=lambda c: c.value, reverse=True)
+        kept, rest = [], []
+        for plan in plans:
+            if len(kept) == k:
+                break
+            if plan.crash_time is None and self._has_fallback(plan):
+                kept.append(plan)
+                continue
+            if plan.crash_time is None:
+                plan.value -= DEAD_END_COST
+            rest.append(plan)
+        if len(kept) < k:
+            rest.sort(key=lambda c: c.value, reverse=True)
+            kept.extend(rest[: k - len(kept)])
+        return kept
+
+    def search(self, env: Any) -> dict[int, float]:
+        """The value of the best plan found for each available first action."""
+        p = self.params
+        root = _Plan(env, [], 0.0, None)
+        best: dict[int, float] = {}
+        for first in env.action_type.get_available_actions():
+            beam = self._select([self._child(root, first)], 1)
+            for _depth in range(1, p.depth):
+                children = []
+                for plan in beam:
+                    if plan.crash_time is not None:
+                        children.append(plan)  # a crash ends the plan: keep it as it is
+                        continue
+                    for action in plan.sim.action_type.get_available_actions():
+                        children.append(self._child(plan, action))
+                beam = self._select(children, p.beam)
+            best[int(first)] = max(plan.value for plan in beam)
+        return best
+
+    def act(self, env_unwrapped: Any) -> int:
+        env = env_unwrapped
+        if (trivial := nothing_to_decide(env)) is not None:
+            return trivial
+        default = self.rule.act(env)
+        values = self.search(env)
+        self.decisions += 1
+        top = max(values.values())
+        if values.get(int(default), -math.inf) >= top - self.params.tolerance:
+            return default
+        self.overruled += 1
+        return max(values, key=lambda a: values[a])
