@@ -108,3 +108,17 @@ def test_teacher_kind_per_scenario():
     assert "teacher" in DEMONSTRATOR_KINDS
     with pytest.raises(ValueError, match="search"):
         make_demonstrator("highway", kind="oracle")
+
+
+def test_config_names_a_bad_demonstrator_kind():
+    from trainers.common.cli import compose_config
+    from trainers.config import ConfigError, validate_config
+
+    cfg = compose_config("bc", ["run_dir=/tmp/x", "dagger.rounds=1", "dagger.demonstrator=oracle",
+                                "data.default.demonstrator=robot"])
+    with pytest.raises(ConfigError) as info:
+        validate_config(cfg, "bc")
+    text = str(info.value)
+    assert "dagger.demonstrator" in text and "oracle" in text and "data.default.demonstrator" in text
+    assert "teacher" in text  # what was expected
+    validate_config(compose_config("bc", ["run_dir=/tmp/x", "recipe=bc_all_scenarios_teacher"]), "bc")
