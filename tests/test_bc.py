@@ -75,8 +75,11 @@ def test_open_loop_metrics():
 
 
 def test_overfits_a_tiny_dataset(tiny_data, tmp_path):
+    # last.pt at the end only (not after each of the 120 epochs: a third of the run's time); the
+    # per-epoch checkpoint is exercised by test_resume_equals_uninterrupted
     cfg = make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "train.epochs=120", "train.batch_size=64",
-                   "data.val_fraction=0.5", "optim.lr=5e-3", "loss.waypoint_coeff=0.01", *TINY)
+                   "data.val_fraction=0.5", "optim.lr=5e-3", "loss.waypoint_coeff=0.01",
+                   "checkpoint.interval_epochs=120", *TINY)
     res = bc.train(cfg)
     assert res["interrupted"] is False
     actor, _, meta = load_policy(tmp_path / "checkpoints" / "last.pt", model_kind="expert")
@@ -194,18 +197,25 @@ def test_default_dataset_and_dagger(tmp_path):
 
 
 def test_cli_multirun_gives_each_job_its_own_run_dir(tiny_data, tmp_path):
+    from _concurrent import run_side_by_side
+
     cmd = [sys.executable, str(ROOT / "trainers" / "bc.py"), "-m", f"data.path={tiny_data}",
            f"run_dir={tmp_path / 'sweep'}", "train.epochs=1", "model.top_k=1,2", *TINY,
            f"hydra.sweep.dir={tmp_path / 'hydra'}"]
+    bad_cmd = [sys.executable, str(ROOT / "trainers" / "bc.py"), f"data.path={tiny_data}",
+               f"run_dir={tmp_path / 'bad'}", "optim.lr=0"]
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
+    # the two commands are independent: run side by side (tests/_concurrent.py)
+    runs = run_side_by_side({
+        name: (lambda c=c: subprocess.run(c, cwd=ROOT, capture_output=True, text=True, env=env, timeout=300))
+        for name, c in (("sweep", cmd), ("bad", bad_cmd))
+    })
+    proc = runs["sweep"]
     assert proc.returncode == 0, proc.stderr[-3000:]
     for job, top_k in ((0, 1), (1, 2)):
         meta = load_checkpoint(tmp_path / "sweep" / str(job) / "checkpoints" / "last.pt")[1]
         assert meta["model_cfg"]["top_k"] == top_k
-    bad = subprocess.run([sys.executable, str(ROOT / "trainers" / "bc.py"), f"data.path={tiny_data}",
-                          f"run_dir={tmp_path / 'bad'}", "optim.lr=0"], cwd=ROOT, capture_output=True, text=True,
-                         env=env, timeout=300)
+    bad = runs["bad"]
     assert bad.returncode == 2 and "optim.lr=0: expected a number > 0" in bad.stderr
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -57,16 +58,43 @@ def test_renamed_keys_in_a_loaded_config_name_the_new_key():
         validate_config(old, "bc")
 
 
+SCRIPTS = {"bc": "bc.py", "ppo": "ppo_finetune.py"}
+
+
+@pytest.fixture(scope="module")
+def renamed_key_runs(tmp_path_factory):
+    """Each trainer's command line with a renamed key, as subprocesses run side by side (tests/_concurrent.py)."""
+    from _concurrent import run_side_by_side
+
+    def job(trainer):
+        old, _new = next(iter(RENAMED_KEYS[trainer].items()))
+        cmd = [sys.executable, str(ROOT / "trainers" / SCRIPTS[trainer]), f"run_dir={tmp_path_factory.mktemp(trainer)}",
+               f"{old}=1"]
+        return lambda: subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+    return run_side_by_side({trainer: job(trainer) for trainer in SCRIPTS})
+
+
 @pytest.mark.parametrize("script, trainer", [("bc.py", "bc"), ("ppo_finetune.py", "ppo")])
-def test_cli_user_errors_are_one_line_with_exit_2(script, trainer, tmp_path):
-    def run(*args):
-        return subprocess.run([sys.executable, str(ROOT / "trainers" / script), f"run_dir={tmp_path}", *args],
-                              cwd=ROOT, capture_output=True, text=True, timeout=120)
+def test_cli_user_errors_are_one_line_with_exit_2(script, trainer, tmp_path, renamed_key_runs, monkeypatch, capsys):
+    """The real command in a subprocess (the exit status, and nothing else on stderr: no import-time
+    warning); the other bad command lines through the same `main()` in this process (the same checks
+    before Hydra runs, without another ~5 s interpreter start-up each)."""
+    import importlib
 
     old, new = next(iter(RENAMED_KEYS[trainer].items()))
-    proc = run(f"{old}=1")
+    proc = renamed_key_runs[trainer]
     assert proc.returncode == 2, proc.stderr
     assert f"{old} was renamed to {new}" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    main = importlib.import_module(f"trainers.{script.removesuffix('.py')}").main
+
+    def run(*args):
+        monkeypatch.setattr(sys, "argv", [script, f"run_dir={tmp_path}", *args])
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exit_info:
+            main()
+        return SimpleNamespace(returncode=exit_info.value.code, stderr=capsys.readouterr().err)
+
     proc = run("seed=abc")  # a value of the wrong type, caught by the schema
     assert proc.returncode == 2 and "seed" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     proc = run("no_such_key=1")

@@ -100,22 +100,58 @@ def ppo(run_dir: Path, *extra: str) -> list[str]:
     return [sys.executable, str(ROOT / "trainers" / "ppo_finetune.py"), f"run_dir={run_dir}", *PPO_SMALL, *extra]
 
 
-def test_ppo_success_with_two_sync_workers(tmp_path):
-    code, out, err = run(ppo(tmp_path, "train.total_frames=32", "collector.asynchronous=false"))
+@pytest.fixture(scope="module")
+def ppo_runs(tmp_path_factory):
+    """The two PPO runs that end on their own (success; an env that raises), side by side
+    (tests/_concurrent.py), each with its 2 collector workers and under finish()'s TIMEOUT."""
+    from _concurrent import run_side_by_side
+
+    dirs = {name: tmp_path_factory.mktemp(name) for name in ("success", "env_raises")}
+    commands = {
+        "success": ppo(dirs["success"], "train.total_frames=32", "collector.asynchronous=false"),
+        "env_raises": [sys.executable, "-c", PPO_FAILING_ENV.format(tests=str(ROOT / "tests")),
+                       f"run_dir={dirs['env_raises']}", *PPO_SMALL, "train.total_frames=64"],
+    }
+    results = run_side_by_side({name: (lambda cmd=cmd: run(cmd)) for name, cmd in commands.items()}, parallel=2)
+    return dirs, results
+
+
+def test_ppo_success_with_two_sync_workers(ppo_runs):
+    dirs, results = ppo_runs
+    code, out, err = results["success"]
     assert code == 0, err[-3000:]
-    assert "32 frames" in out and (tmp_path / "checkpoints" / "last.pt").exists()
+    assert "32 frames" in out and (dirs["success"] / "checkpoints" / "last.pt").exists()
 
 
-def test_ppo_user_error_in_env_overrides_is_one_line_exit_2(tmp_path):
-    code, _, err = run(ppo(tmp_path, "+env.overrides.lanes_count=abc"))
+@pytest.fixture(scope="module")
+def quick_runs(tmp_path_factory):
+    """The commands below that end on their own within seconds (user errors, exit 2), run side by side
+    (tests/_concurrent.py) before the first of their tests: each is mostly an interpreter start-up.
+    Each still runs under finish()'s TIMEOUT; a hang fails the test that reads its result."""
+    from _concurrent import run_side_by_side
+
+    tmp = tmp_path_factory.mktemp("quick")
+    commands = {
+        "ppo_user_error": ppo(tmp / "ppo", "+env.overrides.lanes_count=abc"),
+        "eval_env_override": [str(BIN / "expertad-eval-env"), "--policy", "demonstrator", "--scenarios", "highway",
+                              "--override", "lanes_count=abc", "--no-progress"],
+        "collect_user_error": [str(BIN / "expertad-collect"), "--scenario", "moon-base", "--episodes", "1",
+                               "--out", str(tmp / "d")],
+        "bench_bad_option": [str(BIN / "expertad-bench"), "throughput", "--repeats", "1", "--no-sb3", "--light",
+                             "--env-steps", "2", "--frames", "64", "--frames-per-batch", "32",
+                             "--mini-batch-size", "64"],
+    }
+    return run_side_by_side({name: (lambda cmd=cmd: run(cmd)) for name, cmd in commands.items()})
+
+
+def test_ppo_user_error_in_env_overrides_is_one_line_exit_2(quick_runs):
+    code, _, err = quick_runs["ppo_user_error"]
     assert code == 2
     one_line_error(err, "env.overrides", "lanes_count='abc'", "expected a number", "defaults to")
 
 
-def test_ppo_env_that_raises_exits_1(tmp_path):
-    cmd = [sys.executable, "-c", PPO_FAILING_ENV.format(tests=str(ROOT / "tests")), f"run_dir={tmp_path}",
-           *PPO_SMALL, "train.total_frames=64"]
-    code, _, err = run(cmd)
+def test_ppo_env_that_raises_exits_1(ppo_runs):
+    code, _, err = ppo_runs[1]["env_raises"]
     assert code == 1, err[-3000:]
     assert "environment failed during a rollout" in err and "simulated simulator crash" in err
 
@@ -135,9 +171,8 @@ def test_ppo_interrupted_with_async_workers_checkpoints_and_exits(tmp_path, sig,
 # ----------------------------------------------------------------------------- evaluation, collection, bench
 
 
-def test_eval_env_override_of_the_wrong_type_is_one_line_exit_2():
-    code, _, err = run([str(BIN / "expertad-eval-env"), "--policy", "demonstrator", "--scenarios",
-                        "highway", "--override", "lanes_count=abc", "--no-progress"])
+def test_eval_env_override_of_the_wrong_type_is_one_line_exit_2(quick_runs):
+    code, _, err = quick_runs["eval_env_override"]
     assert code == 2
     one_line_error(err, "--override lanes_count='abc'", "expected a number", "defaults to 3")
 
@@ -161,9 +196,8 @@ def test_collect_ctrl_c_with_a_worker_pool_exits_130_and_writes_nothing(tmp_path
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_collect_user_error_exit_2(tmp_path):
-    code, _, err = run([str(BIN / "expertad-collect"), "--scenario", "moon-base", "--episodes", "1",
-                        "--out", str(tmp_path / "d")])
+def test_collect_user_error_exit_2(quick_runs):
+    code, _, err = quick_runs["collect_user_error"]
     assert code == 2
     one_line_error(err, "moon-base")
 
@@ -178,9 +212,8 @@ def test_bench_throughput_sigterm_during_ppo_exits_143():
     assert code == 143, err[-3000:]
 
 
-def test_bench_throughput_bad_option_is_one_line_exit_2():
-    code, _, err = run([str(BIN / "expertad-bench"), "throughput", "--repeats", "1", "--no-sb3", "--light",
-                        "--env-steps", "2", "--frames", "64", "--frames-per-batch", "32", "--mini-batch-size", "64"])
+def test_bench_throughput_bad_option_is_one_line_exit_2(quick_runs):
+    code, _, err = quick_runs["bench_bad_option"]
     assert code == 2
     one_line_error(err, "optim.mini_batch_size=64")
 

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -36,12 +37,34 @@ def _run(args: list[str], timeout: float = 180) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def cost_of_each_model_config_once():
+    """prepare() counts every variant's FLOPs with a forward pass of the model (~1-4 s each on 2 cores);
+    the tests below prepare the same model configs at several sizes and experiments, so the cost of
+    each distinct config is computed once (by the real config_cost) and reused within this module."""
+    import copy
+
+    from trainers.experiments import runner
+
+    real, seen = runner.config_cost, {}
+
+    def config_cost(model_cfg):
+        key = json.dumps(dict(model_cfg), sort_keys=True, default=str)
+        if key not in seen:
+            seen[key] = real(model_cfg)
+        return copy.deepcopy(seen[key])
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runner, "config_cost", config_cost)
+        yield seen
+
+
 def _compose(*overrides: str):
     register_experiments_schema()
     return compose_config("experiments", list(overrides))
 
 
-def test_table1_smoke_end_to_end_then_resume_skips_finished_cells(tmp_path):
+def test_table1_smoke_end_to_end_then_resume_skips_finished_cells(tmp_path, capsys):
     args = ["experiment=table1", "size=smoke", "workers=1", f"out_dir={tmp_path / 'res'}",
             f"work_dir={tmp_path / 'work'}", f"recipe.data.collect.out={tmp_path / 'data'}"]
     first = _run(args)
@@ -66,20 +89,56 @@ def test_table1_smoke_end_to_end_then_resume_skips_finished_cells(tmp_path):
     assert (res / "specialisation.png").exists()
 
     before = (res / "cells.jsonl").read_bytes()
-    second = _run(args)
-    assert second.returncode == 0, second.stderr[-3000:]
-    assert "3 already done" in second.stderr and "cell expert-ads seed 0 done" not in second.stderr
+    # the rerun through run_experiment in this process (the command line itself ran just above): the
+    # same skip of finished cells, without a second interpreter start-up
+    from trainers.experiments.runner import run_experiment
+
+    capsys.readouterr()
+    run_experiment(_compose(*args))
+    second = capsys.readouterr()
+    assert "3 already done" in second.err and "cell expert-ads seed 0 done" not in second.err
     assert (res / "cells.jsonl").read_bytes() == before  # nothing appended, nothing rewritten
     assert len((res / "episodes.jsonl").read_text().splitlines()) == 6
 
 
-@pytest.mark.parametrize("args, message", [
-    (["experiment=nope"], "experiment"),
-    (["size=huge"], "size='huge': expected one of smoke, reduced, full"),
-    (["workers=0"], "workers=0: expected an integer >= 1"),
-])
-def test_bad_config_is_one_line_and_exit_2(args, message, tmp_path):
-    proc = _run([*args, "dry_run=true", f"out_dir={tmp_path}"], timeout=60)
+BAD_CONFIGS = {
+    "experiment": (["experiment=nope"], "experiment"),
+    "size": (["size=huge"], "size='huge': expected one of smoke, reduced, full"),
+    "workers": (["workers=0"], "workers=0: expected an integer >= 1"),
+}
+IN_PROCESS = {"experiment"}  # refused by run_trainer's check before Hydra runs: the same main() in this process
+
+
+@pytest.fixture(scope="module")
+def bad_config_runs(tmp_path_factory):
+    """The bad command lines that Hydra runs (the plan's checks), as subprocesses side by side
+    (tests/_concurrent.py): each is an interpreter start-up and a one-line error."""
+    from _concurrent import run_side_by_side
+
+    out = tmp_path_factory.mktemp("bad")
+    return run_side_by_side({case: (lambda args=args: _run([*args, "dry_run=true", f"out_dir={out}"], timeout=60))
+                             for case, (args, _message) in BAD_CONFIGS.items() if case not in IN_PROCESS})
+
+
+def _run_in_process(args: list[str], monkeypatch, capsys) -> SimpleNamespace:
+    """trainers/experiments.py's main() in this process, for a command line refused before Hydra runs."""
+    import runpy
+
+    main = runpy.run_path(str(ROOT / "trainers" / "experiments.py"), run_name="experiments_cli")["main"]
+    monkeypatch.setattr(sys, "argv", ["experiments.py", *args])
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        main()
+    return SimpleNamespace(returncode=exit_info.value.code, stderr=capsys.readouterr().err)
+
+
+@pytest.mark.parametrize("case", list(BAD_CONFIGS))
+def test_bad_config_is_one_line_and_exit_2(case, request, tmp_path, monkeypatch, capsys):
+    args, message = BAD_CONFIGS[case]
+    if case in IN_PROCESS:
+        proc = _run_in_process([*args, "dry_run=true", f"out_dir={tmp_path}"], monkeypatch, capsys)
+    else:
+        proc = request.getfixturevalue("bad_config_runs")[case]
     assert proc.returncode == 2, proc.stderr
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("experiments.py: error:") and message in lines[0], lines

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import pickle
 
 import pytest
@@ -200,24 +199,6 @@ def test_dense_from_env_has_no_routing_keys(highway_env):
     assert set(DENSE_OUT_KEYS) - {"state_value"} | {ACTOR_VALUE_KEY} <= set(out.keys()) and not set(ROUTING_KEYS) & set(out.keys())
 
 
-def test_multisync_collector_two_workers():
-    from torchrl.collectors import MultiSyncCollector
-
-    from envs.make import env_factory
-
-    actor, _ = make_actor_critic_from_config(TINY, DEFAULT_OBS_SHAPES)
-    actor.eval()
-    collector = MultiSyncCollector(
-        [functools.partial(env_factory, "highway", seed=11), functools.partial(env_factory, "merge", seed=12)],
-        actor,
-        frames_per_batch=8,
-        total_frames=8,
-    )
-    try:
-        batches = list(collector)
-    finally:
-        collector.shutdown()
-    data = batches[0]
-    assert data.numel() == 8
-    assert {"action", "action_log_prob", ACTOR_VALUE_KEY, "expert_mask"} <= set(data.keys())
-    assert data["action_mask"].gather(-1, data["action"].unsqueeze(-1)).all()
+# The actor in a 2-worker MultiSyncCollector (one worker on highway, one on merge; its outputs in the
+# batch, actions within the mask): tests/test_torchrl_interop.py::test_stock_recipe_with_multisync_collector,
+# which trains on that very batch (one collector start-up, ~10 s of worker imports, for both checks).

@@ -17,21 +17,36 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_exits import PPO_SMALL, finish, start  # noqa: E402  (the same small run as the exit tests)
 
 
-def test_ppo_on_local_ray_trains_and_shuts_down(tmp_path):
-    proc = start([sys.executable, str(ROOT / "trainers" / "ppo_finetune.py"), f"run_dir={tmp_path}", *PPO_SMALL,
-                  "collector.backend=ray", "collector.ray_num_cpus=2", "collector.asynchronous=false",
-                  "train.total_frames=96", "logger.backend=csv"])
-    code, out, err = finish(proc)  # a hang (Ray not shut down) fails here
+@pytest.fixture(scope="module")
+def ppo_commands(tmp_path_factory):
+    """The PPO fine-tune on a local Ray, and the bad backend name (exit 2, a ~5 s interpreter start-up),
+    side by side (tests/_concurrent.py), each under finish()'s TIMEOUT."""
+    from _concurrent import run_side_by_side
+
+    run_dir = tmp_path_factory.mktemp("ray_ppo")
+    commands = {
+        "ray": [sys.executable, str(ROOT / "trainers" / "ppo_finetune.py"), f"run_dir={run_dir}", *PPO_SMALL,
+                "collector.backend=ray", "collector.ray_num_cpus=2", "collector.asynchronous=false",
+                "train.total_frames=32", "logger.backend=csv"],
+        "spark": [sys.executable, str(ROOT / "trainers" / "ppo_finetune.py"),
+                  f"run_dir={tmp_path_factory.mktemp('spark')}", "collector.backend=spark"],
+    }
+    return run_dir, run_side_by_side({name: (lambda cmd=cmd: finish(start(cmd))) for name, cmd in commands.items()},
+                                     parallel=2)
+
+
+def test_ppo_on_local_ray_trains_and_shuts_down(ppo_commands):
+    tmp_path, results = ppo_commands
+    code, out, err = results["ray"]  # a hang (Ray not shut down) fails in finish()
     assert code == 0, err[-3000:]
-    assert "96 frames" in out
+    assert "32 frames, 2 iterations" in out  # 2 batches of 16: the weights went out to the remote collectors
     assert (tmp_path / "checkpoints" / "last.pt").exists()
     fps = tmp_path / "logs" / "ppo_finetune" / "scalars" / "time" / "fps.csv"
     assert fps.exists() and fps.read_text().strip()
 
 
-def test_ray_backend_is_validated_before_any_env(tmp_path):
-    code, _, err = finish(start([sys.executable, str(ROOT / "trainers" / "ppo_finetune.py"), f"run_dir={tmp_path}",
-                                 "collector.backend=spark"]))
+def test_ray_backend_is_validated_before_any_env(ppo_commands):
+    code, _, err = ppo_commands[1]["spark"]
     assert code == 2 and "collector.backend='spark': expected local | ray" in err, err
 
 
@@ -55,8 +70,8 @@ def test_collection_on_a_local_ray_equals_the_local_one(tmp_path):
     from envs.collect import collect
     from envs.dataset import load_dataset
 
-    collect(["intersection"], 2, 5, str(tmp_path / "local"), workers=1, progress=False)
-    collect(["intersection"], 2, 5, str(tmp_path / "ray"), workers=2, progress=False, backend="ray")
+    collect(["intersection"], 2, 5, str(tmp_path / "local"), workers=1, progress=False, demonstrator="rule")
+    collect(["intersection"], 2, 5, str(tmp_path / "ray"), workers=2, progress=False, demonstrator="rule", backend="ray")
     assert not ray.is_initialized()  # the Ray it started is shut down
     _assert_same_tensordicts(load_dataset(tmp_path / "local", val_fraction=0.0).train,
                              load_dataset(tmp_path / "ray", val_fraction=0.0).train)

@@ -20,14 +20,15 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from envs.make import env_factory, make_env
-from policies import make_actor_critic
+from policies import ACTOR_VALUE_KEY, make_actor_critic
 
 TINY = {"d_model": 16, "heads": 2, "tau": 8, "planner_hidden": 32, "bev_hidden": 4}
 DURATION = {"duration": 4}  # short episodes: resets happen inside the tiny batches
 
 
-def stock_ppo_iteration(collector, actor, critic, frames_per_batch: int) -> dict[str, float]:
-    """One iteration of torchrl's sota PPO recipe (sota-implementations/ppo), unchanged."""
+def stock_ppo_iteration(collector, actor, critic, frames_per_batch: int, seen: list | None = None) -> dict[str, float]:
+    """One iteration of torchrl's sota PPO recipe (sota-implementations/ppo), unchanged (`seen`, when
+    given, gets a copy of each collected batch for the test to inspect)."""
     advantage = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=True, deactivate_vmap=True)
     loss_module = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=0.01)
     buffer = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch), sampler=SamplerWithoutReplacement(),
@@ -35,6 +36,8 @@ def stock_ppo_iteration(collector, actor, critic, frames_per_batch: int) -> dict
     optim = torch.optim.Adam(loss_module.parameters(), lr=1e-4)
     out = {}
     for data in collector:
+        if seen is not None:
+            seen.append(data.clone())
         with torch.no_grad():
             advantage(data)
         buffer.extend(data.reshape(-1))
@@ -94,14 +97,21 @@ def test_stock_recipe_with_collector():
 
 
 def test_stock_recipe_with_multisync_collector():
+    """Two worker processes, one driving highway and one merge (the same observation spec), the
+    actor's outputs in the batch it trains on."""
     torch.manual_seed(0)
     probe = make_env("highway", seed=0, overrides=DURATION)
     actor, critic = make_actor_critic(probe, TINY)
     probe.close()
-    fns = [functools.partial(env_factory, "highway", seed=s, overrides=DURATION) for s in (1, 2)]
+    fns = [functools.partial(env_factory, name, seed=s, overrides=DURATION) for name, s in (("highway", 1), ("merge", 2))]
     collector = MultiSyncCollector(fns, actor, frames_per_batch=16, total_frames=16)
+    seen = []
     try:
-        losses = stock_ppo_iteration(collector, actor, critic, 16)
+        losses = stock_ppo_iteration(collector, actor, critic, 16, seen)
     finally:
         collector.shutdown()
     assert all(torch.isfinite(torch.tensor(v)) for v in losses.values())
+    (data,) = seen
+    assert data.numel() == 16
+    assert {"action", "action_log_prob", ACTOR_VALUE_KEY, "expert_mask"} <= set(data.keys())
+    assert data["action_mask"].gather(-1, data["action"].unsqueeze(-1)).all()
