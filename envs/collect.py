@@ -33,7 +33,7 @@ from tensordict import TensorDict, TensorDictBase
 from tqdm import tqdm
 
 from envs.dataset import prepare_out, write_dataset
-from envs.demonstrator import DEMONSTRATOR_KINDS, teacher_kind
+from envs.demonstrator import DEMONSTRATOR_KINDS, driver_kind
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.exits import run_interruptible
 from envs.make import make_env
@@ -226,8 +226,7 @@ def collect(
         "seeds": {name: [s for n, s, _ in results if n == name] for name in scenarios},
         "episode_index": [{"episode": i, "scenario": n, "seed": s} for i, (n, s, _) in enumerate(results)],
         "demonstrator": demonstrator,
-        "demonstrator_per_scenario": {name: teacher_kind(name) if demonstrator == "teacher" else demonstrator
-                                      for name in scenarios},
+        "demonstrator_per_scenario": {name: driver_kind(name, demonstrator) for name in scenarios},
         "recipe": {"episodes": episodes, "per_group": per_group, "episodes_per_scenario": counts,
                    "first_seed": seed},
         "future_targets": "future_ego/future_agents at t+1,t+2,t+3 s in the ego frame at t; past the episode "

@@ -46,7 +46,7 @@ from envs.observation import (
     ObservationConfig,
 )
 from envs.scenarios import Scenario, get_scenario
-from envs.simulator import restore_vehicle_class_defaults, scenario_defaults
+from envs.simulator import in_exit_lane, restore_vehicle_class_defaults, scenario_defaults
 from envs.transforms import make_transforms
 from expertad.contract import ACTION_NAMES, NUM_ACTIONS, Action
 from expertad.errors import InputError
@@ -308,10 +308,8 @@ class ScenarioWrapper(gym.Wrapper):
     def _exit_command(self, env: Any, arrived: bool) -> int:
         """exit: "turn right" while the exit is near ahead and the ego is not in the exit lane yet."""
         ego = env.vehicle
-        index = tuple(ego.lane_index)
-        in_exit_lane = index[:2] == ("2", "exit") or index == ("1", "2", env.config["lanes_count"])
         ahead = self._exit_x[1] - float(ego.position[0])  # [m] to the end of the exit lane
-        if not arrived and not in_exit_lane and 0.0 < ahead <= EXIT_COMMAND_DISTANCE:
+        if not arrived and not in_exit_lane(env) and 0.0 < ahead <= EXIT_COMMAND_DISTANCE:
             return COMMAND_RIGHT
         return COMMAND_FOLLOW
 
@@ -332,8 +330,7 @@ class ScenarioWrapper(gym.Wrapper):
         if kind == "pass":
             return bool(not ego.crashed and float(ego.position[0]) > float(self.scenario.extra["goal_x"]))
         if kind == "exit":
-            index = tuple(ego.lane_index)
-            return index[:2] == ("2", "exit") or index == ("1", "2", env.config["lanes_count"])
+            return in_exit_lane(env)
         if hasattr(env, "has_arrived"):  # intersection-v0
             return bool(env.has_arrived(ego))
         route = self.builder.route

@@ -22,6 +22,8 @@ from highway_env.vehicle.behavior import IDMVehicle
 from envs.scenarios import Scenario
 
 __all__ = [
+    "in_exit_lane",
+    "lanes_to_exit",
     "restore_vehicle_class_defaults",
     "scenario_defaults",
     "unwrapped_env",
@@ -65,6 +67,20 @@ def restore_vehicle_class_defaults(config: dict[str, Any]) -> None:
                 delattr(cls, name)  # inherit again, as at import
         elif cls.__dict__.get(name, _MISSING) != value:
             setattr(cls, name, value)
+
+
+def in_exit_lane(env: Any) -> bool:
+    """exit-v0: the ego is in the exit lane (the extra lane of the exit segment "1" -> "2") or on the ramp."""
+    index = tuple(env.vehicle.lane_index)
+    return index[:2] == ("2", "exit") or index == ("1", "2", env.config["lanes_count"])
+
+
+def lanes_to_exit(env: Any) -> int:
+    """exit-v0: lane changes the ego still needs to reach the exit lane (0 once on it or past it)."""
+    _from, _to, _id = env.vehicle.target_lane_index
+    if _from in ("0", "1"):
+        return len(env.road.network.graph["1"]["2"]) - 1 - _id
+    return 0
 
 
 def scenario_defaults(scenario: Scenario) -> dict[str, Any]:

@@ -47,14 +47,15 @@ No driver draws random numbers from the simulator's generators, so labelling a s
 from __future__ import annotations
 
 from envs.demonstrator.lookahead import LookaheadDemonstrator
-from envs.demonstrator.params import SCENARIO_PARAMS, TEACHER_KINDS, DriverParams, teacher_kind
+from envs.demonstrator.params import SCENARIO_PARAMS, TEACHER_KINDS, DriverParams, driver_kind, teacher_kind
 from envs.demonstrator.rule import RuleDemonstrator
 from envs.demonstrator.search import SearchDemonstrator, SearchParams
 from envs.scenarios import get_scenario
 from expertad.errors import InputError
 
 __all__ = ["make_demonstrator", "RuleDemonstrator", "LookaheadDemonstrator", "SearchDemonstrator", "SearchParams",
-           "DriverParams", "SCENARIO_PARAMS", "DEMONSTRATOR_KINDS", "TEACHER_KINDS", "teacher_kind"]
+           "DriverParams", "SCENARIO_PARAMS", "DEMONSTRATOR_KINDS", "TEACHER_KINDS", "teacher_kind",
+           "driver_kind"]
 
 DEMONSTRATOR_KINDS = ("rule", "lookahead", "search", "teacher")
 
@@ -63,8 +64,7 @@ def make_demonstrator(scenario_name: str, kind: str = "rule",
                       seed: int | None = None) -> RuleDemonstrator | LookaheadDemonstrator | SearchDemonstrator:
     """The demonstrator for `scenario_name`; `kind` is one of DEMONSTRATOR_KINDS ("rule" by default)."""
     get_scenario(scenario_name)  # InputError naming the valid scenarios
-    if kind == "teacher":
-        kind = teacher_kind(scenario_name)
+    kind = driver_kind(scenario_name, kind)
     if kind == "rule":
         return RuleDemonstrator(scenario_name, seed=seed)
     if kind == "lookahead":

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import copy
 import itertools
 import math
 from typing import Any
 
-import numpy as np
-
+from envs.demonstrator.prediction import fork_simulator
 from envs.demonstrator.rule import RuleDemonstrator, nothing_to_decide
 from envs.scenarios import get_scenario
 from expertad.contract import Action
@@ -30,9 +28,7 @@ class LookaheadDemonstrator:
         self.rule.reset()
 
     def _simulate(self, env: Any, plan: list[int]) -> tuple[float, bool]:
-        sim = copy.deepcopy(env)
-        sim.np_random = np.random.default_rng(0 if self.seed is None else self.seed)
-        sim.road.np_random = sim.np_random
+        sim = fork_simulator(env, self.seed)
         total, gamma = 0.0, 1.0
         # the planned actions (an unavailable one held as IDLE), then the rule driver for `rollout` steps
         for step in range(len(plan) + self.rollout):

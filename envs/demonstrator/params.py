@@ -70,3 +70,8 @@ TEACHER_KINDS: dict[str, str] = {
 def teacher_kind(scenario_name: str) -> str:
     """The demonstrator kind that teaches `scenario_name` (TEACHER_KINDS; "rule" for a scenario not listed)."""
     return TEACHER_KINDS.get(scenario_name, "rule")
+
+
+def driver_kind(scenario_name: str, kind: str) -> str:
+    """The driver that demonstrator `kind` means in `scenario_name`: "teacher" resolved, any other kind as given."""
+    return teacher_kind(scenario_name) if kind == "teacher" else kind

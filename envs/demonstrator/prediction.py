@@ -58,6 +58,16 @@ def extend_route(network: Any, route: list, lane_index: Any, length: float, pref
     return route
 
 
+def fork_simulator(env: Any, seed: int | None) -> Any:
+    """A copy of the highway-env env `env` to simulate ahead on: it shares the (immutable) road network
+    and draws from a generator of its own, seeded with `seed` (0 for None), never from the simulator's."""
+    sim = copy.deepcopy(env, {id(env.road.network): env.road.network})
+    rng = np.random.default_rng(0 if seed is None else seed)
+    sim.np_random = rng
+    sim.road.np_random = rng
+    return sim
+
+
 class EgoModel:
     """A light copy of the ego MDPVehicle that is stepped alone on the (shared, read-only) road.
 

@@ -11,6 +11,7 @@ from envs.demonstrator.params import SCENARIO_PARAMS, DriverParams
 from envs.demonstrator.prediction import VEHICLE_LENGTH, VEHICLE_WIDTH, EgoModel, extrapolate
 from envs.observation.geometry import wrap_to_pi
 from envs.scenarios import get_scenario
+from envs.simulator import lanes_to_exit
 from expertad.contract import Action
 
 
@@ -79,7 +80,7 @@ class RuleDemonstrator:
 
         lateral: list[tuple[float, int]] = []
         if self.scenario.lane_changes and p.lateral:
-            to_exit = bool(p.exit_lane_bias) and self._lanes_to_exit(env) > 0
+            to_exit = bool(p.exit_lane_bias) and lanes_to_exit(env) > 0
             for action, delta in ((Action.LANE_LEFT, -1), (Action.LANE_RIGHT, +1)):
                 if action not in avail or ego.lane_index != ego.target_lane_index:
                     continue
@@ -102,7 +103,7 @@ class RuleDemonstrator:
                     new_rear_after - new_rear_before + old_rear_after - old_rear_before
                 )
                 gain += self._lane_bias(env, ego, side, delta)
-                if p.exit_lane_bias and delta > 0 and self._lanes_to_exit(env) > 0:
+                if p.exit_lane_bias and delta > 0 and lanes_to_exit(env) > 0:
                     # Route-driven MOBIL (as highway-env's IDM with a route): toward the exit the
                     # acceleration advantage does not matter; the new follower's braking (above)
                     # and the TTC check (in act) decide.
@@ -111,7 +112,7 @@ class RuleDemonstrator:
                     lateral.append((gain, action))
         lateral.sort(reverse=True)
 
-        if p.exit_lane_bias and self._lanes_to_exit(env) > 0:
+        if p.exit_lane_bias and lanes_to_exit(env) > 0:
             # Heading for the exit through slower right lanes: cruise at the second-highest set speed
             # (fast enough to reach the exit in time, slow enough to find gaps on the right), below
             # it where IDM has to follow a slower leader.
@@ -202,16 +203,6 @@ class RuleDemonstrator:
             if t_meet < t_pass + margin:
                 return False
         return True
-
-    @staticmethod
-    def _lanes_to_exit(env: Any) -> int:
-        """Exit scenario: lane changes still needed to reach the exit lane (0 once on it or past it)."""
-        _from, _to, _id = env.vehicle.target_lane_index
-        if _from == "0":
-            return len(env.road.network.graph["1"]["2"]) - 1 - _id
-        if _from == "1":
-            return len(env.road.network.graph["1"]["2"]) - 1 - _id
-        return 0
 
     def _lane_bias(self, env: Any, ego: Any, side: Any, delta: int) -> float:
         p = self.params

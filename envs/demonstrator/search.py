@@ -23,15 +23,14 @@ measured cost per scenario (a median of 1.0-1.8 s per decision on a shared 2-cor
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
+from envs.demonstrator.prediction import fork_simulator
 from envs.demonstrator.rule import RuleDemonstrator, nothing_to_decide
 from envs.scenarios import get_scenario
+from envs.simulator import in_exit_lane, lanes_to_exit
 from expertad.contract import Action
 
 CRASH_VALUE = -1.0e4  # plan value of a crash at t = 0 [m-equivalent]
@@ -51,10 +50,12 @@ class SearchParams:
 
 
 class _Plan:
-    __slots__ = ("sim", "actions", "progress", "crash_time", "value")
+    """A simulator copy at the end of a plan, the distance driven to get there [m] and the time of a crash."""
 
-    def __init__(self, sim: Any, actions: list[int], progress: float, crash_time: float | None) -> None:
-        self.sim, self.actions, self.progress, self.crash_time = sim, actions, progress, crash_time
+    __slots__ = ("sim", "progress", "crash_time", "value")
+
+    def __init__(self, sim: Any, progress: float, crash_time: float | None) -> None:
+        self.sim, self.progress, self.crash_time = sim, progress, crash_time
         self.value = -math.inf
 
 
@@ -76,13 +77,7 @@ class SearchDemonstrator:
 
     # ------------------------------------------------------------------ simulation
     def _fork(self, env: Any) -> Any:
-        """A copy of `env` that shares its (immutable) road network and draws from its own generator."""
-        memo = {id(env.road.network): env.road.network}
-        sim = copy.deepcopy(env, memo)
-        rng = np.random.default_rng(0 if self.seed is None else self.seed)
-        sim.np_random = rng
-        sim.road.np_random = rng
-        return sim
+        return fork_simulator(env, self.seed)
 
     @staticmethod
     def _advance(sim: Any, action: int) -> float:
@@ -107,26 +102,15 @@ class SearchDemonstrator:
         sim = self._fork(plan.sim)
         driven = self._advance(sim, action)
         crash = float(sim.time) if sim.vehicle.crashed else None
-        return _Plan(sim, plan.actions + [action], plan.progress + driven, crash)
+        return _Plan(sim, plan.progress + driven, crash)
 
     # ------------------------------------------------------------------ value
-    def _lanes_to_exit(self, sim: Any) -> int:
-        if self.scenario.goal_kind != "exit":
-            return 0
-        ego = sim.vehicle
-        _from, _to, _id = ego.target_lane_index
-        if _from in ("0", "1"):
-            return len(sim.road.network.graph["1"]["2"]) - 1 - _id
-        return 0
-
     def _goal(self, sim: Any) -> bool:
-        ego = sim.vehicle
         kind = self.scenario.goal_kind
         if kind == "exit":
-            index = tuple(ego.lane_index)
-            return index[:2] == ("2", "exit") or index == ("1", "2", sim.config["lanes_count"])
+            return in_exit_lane(sim)
         if kind == "arrival" and hasattr(sim, "has_arrived"):
-            return bool(sim.has_arrived(ego))
+            return bool(sim.has_arrived(sim.vehicle))
         return False
 
     def _value(self, plan: _Plan) -> float:
@@ -140,7 +124,7 @@ class SearchDemonstrator:
             if plan.sim.vehicle.lane_index[0] in ("2", "3"):  # drove past the exit on the highway
                 value -= p.goal_bonus
             else:
-                value -= p.lane_cost * self._lanes_to_exit(plan.sim)
+                value -= p.lane_cost * lanes_to_exit(plan.sim)
         return value
 
     def _has_fallback(self, plan: _Plan) -> bool:
@@ -182,7 +166,7 @@ class SearchDemonstrator:
     def search(self, env: Any) -> dict[int, float]:
         """The value of the best plan found for each available first action."""
         p = self.params
-        root = _Plan(env, [], 0.0, None)
+        root = _Plan(env, 0.0, None)
         best: dict[int, float] = {}
         for first in env.action_type.get_available_actions():
             beam = self._select([self._child(root, first)], 1)

@@ -116,7 +116,8 @@ def make_cells(plan: Plan) -> list[Cell]:
     data_value = data_paths[0] if len(data_paths) == 1 else data_paths
     shared = [f"{k}={hydra_value(v)}" for k, v in flatten(recipe["bc"]).items()]
     shared += [f"dagger.{k}={hydra_value(v)}" for k, v in recipe["dagger"].items()]
-    shared.append(f"dagger.demonstrator={experiment_demonstrator(recipe['data']['collect'])}")
+    if "demonstrator" not in recipe["dagger"]:  # DAgger labels with the data's driver unless the recipe says
+        shared.append(f"dagger.demonstrator={experiment_demonstrator(recipe['data']['collect'])}")
     ppo_frames = int(recipe["ppo"]["total_frames"])
     base_ppo = compose("ppo_finetune", ["init=placeholder.pt"]) if ppo_frames > 0 else None
     cells = []
