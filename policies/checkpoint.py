@@ -22,10 +22,13 @@ import json
 import os
 import pickle
 import random
+import signal
 import tempfile
+import threading
 import zipfile
 from pathlib import Path
-from typing import Any, Mapping
+from contextlib import contextmanager
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 import torch
@@ -37,6 +40,7 @@ __all__ = [
     "SCHEMA_VERSION",
     "CheckpointError",
     "save_checkpoint",
+    "signals_deferred",
     "load_checkpoint",
     "atomic_torch_save",
     "load_tensor_file",
@@ -108,18 +112,45 @@ def save_checkpoint(path: str | os.PathLike, tensors: Mapping[str, Any], meta: M
     return path
 
 
+@contextmanager
+def signals_deferred(signums: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """Hold Ctrl-C / SIGTERM back for the duration of the block, then deliver them to the handlers
+    that were installed before (main thread only; elsewhere a no-op, signals only reach the main thread).
+
+    torch's zip writer turns a KeyboardInterrupt raised inside `torch.save` into a RuntimeError
+    ("unexpected pos ..."), so a Ctrl-C landing in a periodic checkpoint would not reach the trainer's
+    Ctrl-C handling (final checkpoint, exit 130). A save takes milliseconds; the signal waits for it.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {s: signal.getsignal(s) for s in signums}
+    for s in signums:
+        signal.signal(s, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        for signum in dict.fromkeys(caught):  # each signal once, in arrival order
+            signal.raise_signal(signum)
+
+
 def atomic_torch_save(payload: Any, path: str | os.PathLike) -> Path:
     """`torch.save(payload)` to a temporary file beside `path`, fsync, then `os.replace`: a crash
-    mid-write leaves the previous file intact and no temporary file behind."""
+    mid-write leaves the previous file intact and no temporary file behind. Ctrl-C / SIGTERM during
+    the write are delivered after it (`signals_deferred`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        with signals_deferred():  # the file is whole and in place before a Ctrl-C is raised
+            with os.fdopen(fd, "wb") as f:
+                torch.save(payload, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
     except BaseException:
         # Also on KeyboardInterrupt: never leave half-written temporary files behind.
         try:

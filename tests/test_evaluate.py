@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -305,3 +306,33 @@ def test_compare_named_pairs_from_the_saved_json(compared, capsys):
     capsys.readouterr()
     assert compare_main([str(out / "r.json"), "--pair", a, "nope"]) == 2
     assert "policy 'nope' is not in the results" in capsys.readouterr().err
+
+
+def test_compare_joins_evaluations_of_the_same_seeds(compared, tmp_path, capsys):
+    """Two saved evaluations on the same seeds are joined (the slow teacher evaluated once); a
+    different seed list or a repeated label is refused with the file and the field named."""
+    from trainers.evaluation.compare import main as compare_main, merge_results
+    from trainers.evaluation.report import markdown_report
+
+    out, results = compared
+    a, b = list(results["policies"])
+    first = {**results, "policies": {a: results["policies"][a]}}
+    second = {**results, "policies": {"renamed": results["policies"][b]}}
+    merged = merge_results([first, second], ["first.json", "second.json"])
+    assert list(merged["policies"]) == [a, "renamed"] and merged["config"] == results["config"]
+    assert "| renamed |" in markdown_report(merged)
+    for name, data in (("first.json", first), ("second.json", second)):
+        (tmp_path / name).write_text(json.dumps(data))
+    argv = [str(tmp_path / "first.json"), str(tmp_path / "second.json"), "--pair", a, "renamed",
+            "--merged-json", str(tmp_path / "all.json"), "--merged-markdown", str(tmp_path / "all.md")]
+    assert compare_main(argv) == 0
+    joined = json.loads((tmp_path / "all.json").read_text())
+    assert set(joined["policies"]) == {a, "renamed"} and joined["comparisons"][0]["overall"]["pairs"] == 4
+    assert f"| {a} | renamed | 4 |" in (tmp_path / "all.md").read_text()
+    with pytest.raises(InputError, match="second.json: config seeds"):
+        merge_results([first, {**second, "config": {**second["config"], "seeds": [5, 6]}}], ["first.json", "second.json"])
+    with pytest.raises(InputError, match=re.escape(f"policy label '{a}' is already")):
+        merge_results([first, first], ["first.json", "again.json"])
+    capsys.readouterr()
+    assert compare_main([str(tmp_path / "first.json"), str(tmp_path / "first.json"), "--pair", a, a]) == 2
+    assert "already in an earlier file" in capsys.readouterr().err

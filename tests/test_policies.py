@@ -202,3 +202,29 @@ def test_dense_from_env_has_no_routing_keys(highway_env):
 # The actor in a 2-worker MultiSyncCollector (one worker on highway, one on merge; its outputs in the
 # batch, actions within the mask): tests/test_torchrl_interop.py::test_stock_recipe_with_multisync_collector,
 # which trains on that very batch (one collector start-up, ~10 s of worker imports, for both checks).
+
+
+def test_ctrl_c_during_a_checkpoint_write_lands_after_the_file_is_in_place(tmp_path, monkeypatch):
+    """A Ctrl-C inside torch.save would come out of torch's zip writer as a RuntimeError, unseen by the
+    trainers' Ctrl-C handling; atomic_torch_save holds it until the new file is whole and in place,
+    then raises it as a KeyboardInterrupt. The SIGINT handler is restored afterwards."""
+    import signal
+
+    import policies.checkpoint as checkpoint
+
+    path = tmp_path / "last.pt"
+    checkpoint.atomic_torch_save({"step": torch.tensor(1)}, path)
+    real_save = torch.save
+
+    def save_interrupted(obj, f):
+        signal.raise_signal(signal.SIGINT)  # the user presses Ctrl-C mid-write
+        real_save(obj, f)
+
+    monkeypatch.setattr(checkpoint.torch, "save", save_interrupted)
+    handler = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        checkpoint.atomic_torch_save({"step": torch.tensor(2)}, path)
+    monkeypatch.setattr(checkpoint.torch, "save", real_save)
+    assert int(torch.load(path, weights_only=True)["step"]) == 2
+    assert [p.name for p in tmp_path.iterdir()] == ["last.pt"]  # no temporary file left
+    assert signal.getsignal(signal.SIGINT) is handler

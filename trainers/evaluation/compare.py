@@ -7,6 +7,15 @@
 the (scenario, seed) episodes both ran, overall and per scenario: driving score, return and
 collisions as B - A with 95 % intervals and the exact sign test (ties dropped), as
 `metrics.paired_comparison`.
+
+Several files are joined into one set of policies first, so that a slow baseline (the search
+teacher) evaluated once can be paired with policies evaluated later on the same seeds:
+
+    python -m trainers.evaluation.compare teacher.json students.json --pair "demonstrator(teacher)" bc \
+        --merged-json all.json --merged-markdown all.md
+
+Joined files must agree on the scenarios, seeds, overrides and action mode, and their policy labels
+must differ; otherwise the error names the file and the field.
 """
 
 from __future__ import annotations
@@ -18,8 +27,12 @@ from typing import Any, Sequence
 
 from expertad.errors import EXIT_BAD_INPUT, InputError
 from trainers.evaluation.metrics import EpisodeRecord, paired_comparison
+from trainers.evaluation.report import markdown_report, write_json
 
-__all__ = ["compare_pairs", "pairs_markdown", "main"]
+__all__ = ["compare_pairs", "merge_results", "pairs_markdown", "main"]
+
+#: what two evaluations must share for their episodes to be paired
+SHARED_CONFIG = ("seeds", "overrides", "deterministic")
 
 
 def _records(results: dict[str, Any], label: str) -> list[EpisodeRecord]:
@@ -27,6 +40,35 @@ def _records(results: dict[str, Any], label: str) -> list[EpisodeRecord]:
     if label not in policies:
         raise InputError(f"policy {label!r} is not in the results; expected one of {sorted(policies)}")
     return [EpisodeRecord.from_dict(r) for r in policies[label]["episode_records"]]
+
+
+def merge_results(results: Sequence[dict[str, Any]], names: Sequence[str] | None = None) -> dict[str, Any]:
+    """One evaluation holding every policy of `results` (saved `expertad-eval-env --json` dicts).
+
+    The first file's config is kept (its scenario order too); every other file must have the same
+    scenarios (as a set), seeds, overrides and action mode, and no label already seen. The joined
+    results carry no `comparisons` (pair them with `compare_pairs`). `names` label the files in errors.
+    """
+    names = list(names) if names is not None else [f"results #{i}" for i in range(len(results))]
+    if not results:
+        raise InputError("no evaluation results to join")
+    first = results[0]
+    merged = {"config": dict(first["config"]), "policies": dict(first["policies"]), "comparisons": []}
+    for name, other in zip(names[1:], results[1:]):
+        cfg = other["config"]
+        if set(cfg["scenarios"]) != set(first["config"]["scenarios"]):
+            raise InputError(f"{name}: scenarios {sorted(cfg['scenarios'])} differ from {names[0]}'s "
+                             f"{sorted(first['config']['scenarios'])}; joined evaluations must share them")
+        for key in SHARED_CONFIG:
+            if cfg.get(key) != first["config"].get(key):
+                raise InputError(f"{name}: config {key}={cfg.get(key)!r} differs from {names[0]}'s "
+                                 f"{first['config'].get(key)!r}; joined evaluations must share it")
+        for label, policy in other["policies"].items():
+            if label in merged["policies"]:
+                raise InputError(f"{name}: policy label {label!r} is already in an earlier file; relabel one "
+                                 f"(expertad-eval-env --labels)")
+            merged["policies"][label] = policy
+    return merged
 
 
 def compare_pairs(results: dict[str, Any], pairs: Sequence[tuple[str, str]]) -> list[dict[str, Any]]:
@@ -64,18 +106,26 @@ def pairs_markdown(comparisons: list[dict[str, Any]]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m trainers.evaluation.compare", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("results", help="an expertad-eval-env --json file")
+    ap.add_argument("results", nargs="+", help="expertad-eval-env --json file(s); several are joined (same seeds)")
     ap.add_argument("--pair", nargs=2, action="append", required=True, metavar=("A", "B"),
                     help="policy labels; B - A is reported (repeat for more pairs)")
     ap.add_argument("--markdown", default=None, help="write the table here (also printed)")
     ap.add_argument("--json", default=None, help="write the comparisons as JSON")
+    ap.add_argument("--merged-json", default=None, help="write the joined evaluation (every policy) as JSON")
+    ap.add_argument("--merged-markdown", default=None,
+                    help="write the joined evaluation's tables (as expertad-eval-env --markdown)")
     args = ap.parse_args(argv)
     try:
-        try:
-            with open(args.results, encoding="utf-8") as f:
-                results = json.load(f)
-        except (OSError, ValueError) as err:
-            raise InputError(f"{args.results}: cannot read an evaluation JSON ({err})") from None
+        loaded = []
+        for path in args.results:
+            try:
+                with open(path, encoding="utf-8") as f:
+                    loaded.append(json.load(f))
+            except (OSError, ValueError) as err:
+                raise InputError(f"{path}: cannot read an evaluation JSON ({err})") from None
+            if not isinstance(loaded[-1], dict) or not {"config", "policies"} <= set(loaded[-1]):
+                raise InputError(f"{path}: not an expertad-eval-env --json file (no config / policies)")
+        results = loaded[0] if len(loaded) == 1 else merge_results(loaded, args.results)
         comparisons = compare_pairs(results, [tuple(p) for p in args.pair])
     except InputError as err:
         print(f"compare: {err}", file=sys.stderr)
@@ -88,6 +138,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
             json.dump(comparisons, f, indent=1)
+    if args.merged_json:
+        write_json({**results, "comparisons": comparisons}, args.merged_json)
+    if args.merged_markdown:
+        with open(args.merged_markdown, "w", encoding="utf-8") as f:
+            f.write(markdown_report({**results, "comparisons": comparisons}))
     return 0
 
 
