@@ -148,7 +148,11 @@ def test_resume_equals_uninterrupted(tiny_data, tmp_path, monkeypatch):
 
 
 def test_resume_with_wrong_model_kind_is_rejected(tiny_data, tmp_path):
-    bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "train.epochs=0", *TINY))
+    threads = torch.get_num_threads()
+    # (also: a run on its own thread count leaves the caller's as it was)
+    bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "train.epochs=0", f"num_threads={threads + 1}",
+                      *TINY))
+    assert torch.get_num_threads() == threads
     cfg = make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "model=dense", "resume=true",
                    *TINY_DENSE)
     with pytest.raises(CheckpointError, match=r"last.pt: checkpoint holds model_kind='expert', expected 'dense'"):

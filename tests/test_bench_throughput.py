@@ -34,3 +34,20 @@ def test_frame_costs_trainer_bound(monkeypatch):
     # update 50 ms/frame > worker 10 ms/frame: the single-threaded trainer bounds both
     assert costs["ppo1_bound"] == pytest.approx(20.0)
     assert costs["ppo2_bound"] == pytest.approx(20.0)
+
+
+def test_bad_options_are_refused_before_any_row_runs(monkeypatch, capsys):
+    """A PPO option the trainer would refuse, or an unknown scenario, ends the bench with exit 2 and
+    the value named, before the first (slow) measurement row."""
+    import trainers.bench.throughput as throughput
+
+    def row_ran(*args, **kwargs):
+        raise AssertionError("a measurement row ran before the options were checked")
+
+    for name in ("policy_forward_ms", "raw_env_rate", "torchrl_env_rate", "ppo_rate", "sb3_rate"):
+        monkeypatch.setattr(throughput, name, row_ran)
+    bad_batch = ["--no-sb3", "--frames", "64", "--frames-per-batch", "32", "--mini-batch-size", "64"]
+    assert throughput.main(bad_batch) == 2
+    assert "optim.mini_batch_size=64" in capsys.readouterr().err
+    assert throughput.main(["--scenario", "moon-base", "--no-sb3"]) == 2
+    assert "moon-base" in capsys.readouterr().err

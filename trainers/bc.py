@@ -34,6 +34,7 @@ from policies.models import model_config  # noqa: E402
 from trainers.common.cli import resolve_run_dir, run_trainer  # noqa: E402
 from trainers.common.logging import Timer, close_logger, make_logger  # noqa: E402
 from trainers.common.seeding import seed_everything  # noqa: E402
+from trainers.common.threads import keeping_thread_count  # noqa: E402
 from trainers.config import validate_config  # noqa: E402
 from trainers.imitation.closed_loop import append_check, check_epochs, closed_loop_check  # noqa: E402
 from trainers.imitation.dagger import dagger_rollouts, load_part, save_part  # noqa: E402
@@ -44,12 +45,16 @@ from trainers.objectives.bc import loss_weights  # noqa: E402
 
 
 def train(cfg: DictConfig) -> dict:
-    """The whole BC run; returns the last validation metrics (and `interrupted`)."""
+    """The whole BC run; returns the last validation metrics (and `interrupted`). Runs on
+    `cfg.num_threads` torch threads (0: as set) and leaves the caller's thread count as it was."""
     validate_config(cfg, "bc")
+    with keeping_thread_count(int(cfg.num_threads)):
+        return _train(cfg)
+
+
+def _train(cfg: DictConfig) -> dict:
     run_dir = resolve_run_dir(cfg)
     ckpt_dir = run_dir / "checkpoints"
-    if cfg.num_threads:
-        torch.set_num_threads(int(cfg.num_threads))
     mcfg = model_config(cfg.model)  # observation sizes default to docs/CONTRACTS.md
     obs_shapes = obs_shapes_of_config(mcfg)
     resume_from = None

@@ -44,9 +44,10 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from envs import make_env
 from envs.make import make_raw_env, scenario_config
 from envs.scenarios import get_scenario
+from expertad.errors import EXIT_BAD_INPUT, InputError
 from policies import make_actor_critic, model_of
 from trainers.common.cli import compose_config
-from trainers.config import plain_config
+from trainers.config import plain_config, validate_config
 from trainers.rl.loop import train_ppo
 
 LIGHT_MODEL = ["model.d_model=32", "model.heads=2", "model.tau=16", "model.planner_hidden=64", "model.bev_hidden=8"]
@@ -80,19 +81,32 @@ def torchrl_env_rate(scenario: str, steps: int, seed: int) -> float:
         env.close()
 
 
+def ppo_overrides(run_dir: str, scenario: str, frames: int, workers: int, args) -> list[str]:
+    """The trainer's config overrides of one PPO row."""
+    return [
+        f"run_dir={run_dir}", f"env.scenarios=[{scenario}]", f"seed={args.seed}",
+        f"collector.num_workers={workers}", "collector.asynchronous=true",
+        f"collector.envs_per_worker={args.envs_per_worker}",
+        f"collector.frames_per_batch={args.frames_per_batch}",
+        f"train.total_frames={frames}", "train.warmup_frames=0", "train.actor_ramp_frames=0",
+        f"optim.num_epochs={args.epochs}", f"optim.mini_batch_size={args.mini_batch_size}",
+        "logger.eval_interval_frames=0", "logger.backend=none", "logger.progress_bar=false",
+        f"checkpoint.interval_frames={10 * frames}", "resume=false", "loss.kl_bc_coeff=0",
+    ] + (LIGHT_MODEL if args.light else [])
+
+
+def check_options(args) -> None:
+    """Refuse bad options before the first row runs (InputError / ConfigError naming the value):
+    the scenario, and both PPO rows' trainer configs."""
+    get_scenario(args.scenario)
+    for workers in (1, 2):
+        validate_config(compose_config("ppo_finetune", ppo_overrides("unused", args.scenario, args.frames, workers, args)),
+                        "ppo")
+
+
 def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:
     with tempfile.TemporaryDirectory() as run_dir:
-        overrides = [
-            f"run_dir={run_dir}", f"env.scenarios=[{scenario}]", f"seed={args.seed}",
-            f"collector.num_workers={workers}", "collector.asynchronous=true",
-            f"collector.envs_per_worker={args.envs_per_worker}",
-            f"collector.frames_per_batch={args.frames_per_batch}",
-            f"train.total_frames={frames}", "train.warmup_frames=0", "train.actor_ramp_frames=0",
-            f"optim.num_epochs={args.epochs}", f"optim.mini_batch_size={args.mini_batch_size}",
-            "logger.eval_interval_frames=0", "logger.backend=none", "logger.progress_bar=false",
-            f"checkpoint.interval_frames={10 * frames}", "resume=false", "loss.kl_bc_coeff=0",
-        ] + (LIGHT_MODEL if args.light else [])
-        summary = train_ppo(compose_config("ppo_finetune", overrides))
+        summary = train_ppo(compose_config("ppo_finetune", ppo_overrides(run_dir, scenario, frames, workers, args)))
     m = summary["last_metrics"]
     return {"fps": float(m.get("time/fps_steady", m["time/fps_total"])), "update_s": float(m["time/update"])}
 
@@ -181,6 +195,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.frames < 2 * args.frames_per_batch:
         print("expertad-bench throughput: --frames must be at least 2 x --frames-per-batch", file=sys.stderr)
         return 2
+    try:
+        check_options(args)
+    except InputError as err:
+        print(f"expertad-bench throughput: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     rows: dict[str, list[float]] = {k: [] for k in ("raw", "torchrl", "ppo1", "ppo2", "sb3")}
     updates: dict[str, list[float]] = {"ppo1": [], "ppo2": []}
     forward: list[float] = []

@@ -2,32 +2,16 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
 from typing import Any, Callable, Sequence
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import SerialEnv
 
 from envs.make import env_factory as default_env_factory
+from trainers.common.threads import keeping_thread_count
 
-__all__ = ["scenario_list", "env_overrides", "make_env_fns", "make_probe_env_fn", "serial_env", "ThreadKeepingSerialEnv",
-           "keeping_thread_count"]
-
-
-@contextlib.contextmanager
-def keeping_thread_count():
-    """Restore torch's intra-op thread count on exit. torchrl 0.14 raises it to all cores
-    (`min(torchrl._THREAD_POOL_INIT, threads + workers)`) when a SerialEnv closes and when a
-    multi-process collector shuts down; see trainers/rl/learner.py `shutdown_collector` for what
-    that cost."""
-    threads = torch.get_num_threads()
-    try:
-        yield
-    finally:
-        if torch.get_num_threads() != threads:
-            torch.set_num_threads(threads)
+__all__ = ["scenario_list", "env_overrides", "make_env_fns", "make_probe_env_fn", "serial_env", "ThreadKeepingSerialEnv"]
 
 
 class ThreadKeepingSerialEnv(SerialEnv):

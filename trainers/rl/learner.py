@@ -16,7 +16,7 @@ from torchrl.objectives.value import GAE
 from expertad.contract import OBS_KEYS
 from policies import core_of, model_of
 from trainers.objectives.ppo import ExpertPPOLoss, value_from_actor_output
-from trainers.rl.envs import keeping_thread_count
+from trainers.common.threads import keeping_thread_count
 from trainers.rl.values import write_gae_values
 
 __all__ = ["EnvironmentFailure", "WorkerDied", "BatchAdvantage", "push_weights", "shutdown_collector", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
