@@ -324,11 +324,13 @@ def test_compare_joins_evaluations_of_the_same_seeds(compared, tmp_path, capsys)
     for name, data in (("first.json", first), ("second.json", second)):
         (tmp_path / name).write_text(json.dumps(data))
     argv = [str(tmp_path / "first.json"), str(tmp_path / "second.json"), "--pair", a, "renamed",
-            "--merged-json", str(tmp_path / "all.json"), "--merged-markdown", str(tmp_path / "all.md")]
+            "--merged-json", str(tmp_path / "all.json"), "--merged-markdown", str(tmp_path / "all.md"),
+            "--merged-plots", str(tmp_path / "plots")]
     assert compare_main(argv) == 0
     joined = json.loads((tmp_path / "all.json").read_text())
     assert set(joined["policies"]) == {a, "renamed"} and joined["comparisons"][0]["overall"]["pairs"] == 4
     assert f"| {a} | renamed | 4 |" in (tmp_path / "all.md").read_text()
+    assert (tmp_path / "plots" / "expert_usage_by_skill_group.png").is_file()  # the checkpoint has a router
     with pytest.raises(InputError, match="second.json: config seeds"):
         merge_results([first, {**second, "config": {**second["config"], "seeds": [5, 6]}}], ["first.json", "second.json"])
     with pytest.raises(InputError, match=re.escape(f"policy label '{a}' is already")):

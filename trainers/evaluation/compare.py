@@ -114,6 +114,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--merged-json", default=None, help="write the joined evaluation (every policy) as JSON")
     ap.add_argument("--merged-markdown", default=None,
                     help="write the joined evaluation's tables (as expertad-eval-env --markdown)")
+    ap.add_argument("--merged-plots", default=None, metavar="DIR",
+                    help="the joined evaluation's expert-usage heatmaps and bar charts (as expertad-eval-env --plots)")
     args = ap.parse_args(argv)
     try:
         loaded = []
@@ -143,6 +145,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.merged_markdown:
         with open(args.merged_markdown, "w", encoding="utf-8") as f:
             f.write(markdown_report({**results, "comparisons": comparisons}))
+    if args.merged_plots:
+        from trainers.evaluation.plots import write_plots  # matplotlib only when asked (see plots.py)
+
+        for path in write_plots(results, args.merged_plots):
+            print(path)
     return 0
 
 
