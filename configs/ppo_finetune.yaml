@@ -19,6 +19,8 @@ num_threads: 1      # torch threads of the trainer process (each collector worke
 env:
   scenarios: [highway]      # one name, or a mixture: worker i drives scenarios[i % len(scenarios)]
   collision_penalty: 1.0    # added (as -coefficient) to the reward on the crash step
+  goal_bonus: 0.0           # added to the reward on the step the goal is first reached; 0 = none
+                            # (highway-env pays nothing for arriving: envs/transforms.py GoalBonus)
   overrides: {}             # highway-env config overrides applied to every training scenario
 
 collector:

@@ -406,6 +406,7 @@ def make_env(
     seed: int | None = None,
     overrides: dict[str, Any] | None = None,
     collision_penalty: float = 1.0,
+    goal_bonus: float = 0.0,
     expert_labels: bool = False,
     demonstrator: Any = "rule",
     obs_config: ObservationConfig | dict[str, Any] | None = None,
@@ -417,6 +418,8 @@ def make_env(
     seed: seeds highway-env (and the scenario's scripted events) through `env.set_seed`.
     overrides: highway-env config keys on top of the scenario's (InputError listing the valid keys).
     collision_penalty: subtracted from the reward on the crash step (reward units).
+    goal_bonus: added to the reward on the step the goal is first reached (reward units; 0: none,
+        and no `goal_bonus` key; envs.transforms.GoalBonus says why).
     expert_labels: write the demonstrator's action `expert_action` (int64 []) at every reset/step.
     demonstrator: the kind passed to `envs.demonstrator.make_demonstrator`, or an object with
         `reset()` and `act(env_unwrapped) -> int`.
@@ -433,7 +436,7 @@ def make_env(
     wrapped = ScenarioWrapper(raw, scenario, obs_config, demonstrator=demo)
     base = GymWrapper(wrapped, categorical_action_encoding=True, **kw)
     base.set_info_dict_reader(FactsReader(facts_spec(obs_config, expert_labels)))
-    env = TransformedEnv(base, make_transforms(collision_penalty))
+    env = TransformedEnv(base, make_transforms(collision_penalty, goal_bonus))
     if seed is not None:
         env.set_seed(int(seed))
     return env

@@ -1,4 +1,4 @@
-"""TorchRL transforms of the driving envs: the collision penalty, and the standard transform stack."""
+"""TorchRL transforms of the driving envs: the collision penalty, the goal bonus, and the standard transform stack."""
 
 from __future__ import annotations
 
@@ -9,7 +9,17 @@ from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, Transform
 
 ENV_REWARD_KEY = "env_reward"
 COLLISION_PENALTY_KEY = "collision_penalty"
+GOAL_BONUS_KEY = "goal_bonus"
 CRASHED_KEY = "crashed"
+ARRIVED_KEY = "arrived"
+
+
+def became_true(tensordict: TensorDictBase, next_tensordict: TensorDictBase, key: str, shape) -> torch.Tensor:
+    """The boolean fact `key` is True after this step and was not before it (False at the root
+    counts as before; a root without the key, e.g. a fresh reset, as False). Reshaped to `shape`."""
+    now = next_tensordict.get(key).reshape(shape)
+    before = tensordict.get(key, None)
+    return now if before is None else now & ~before.reshape(shape)
 
 
 class CollisionPenalty(Transform):
@@ -30,12 +40,7 @@ class CollisionPenalty(Transform):
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         reward = next_tensordict.get(self.reward_key)
-        crashed_now = next_tensordict.get(self.crashed_key).reshape(reward.shape)
-        crashed_before = tensordict.get(self.crashed_key, None)
-        if crashed_before is None:
-            crashed_before = torch.zeros_like(crashed_now)
-        new_crash = crashed_now & ~crashed_before.reshape(reward.shape)
-        penalty = -self.coef * new_crash.to(reward.dtype)
+        penalty = -self.coef * became_true(tensordict, next_tensordict, self.crashed_key, reward.shape).to(reward.dtype)
         next_tensordict.set(ENV_REWARD_KEY, reward.clone())
         next_tensordict.set(COLLISION_PENALTY_KEY, penalty)
         next_tensordict.set(self.reward_key, reward + penalty)
@@ -54,6 +59,49 @@ class CollisionPenalty(Transform):
         return observation_spec
 
 
-def make_transforms(collision_penalty: float = 1.0) -> Compose:
-    """InitTracker, StepCounter, CollisionPenalty(collision_penalty), RewardSum (episode sum of the shaped reward)."""
-    return Compose(InitTracker(), StepCounter(), CollisionPenalty(collision_penalty), RewardSum())
+class GoalBonus(Transform):
+    """reward <- reward + coef on the first step of an episode where the ego has reached its goal
+    (the `arrived` fact goes False -> True: the roundabout exit, the intersection's destination, the
+    exit lane, the merge point passed, or a whole episode survived for the duration scenarios).
+
+    Why: highway-env's own rewards do not pay for arriving. roundabout-v0 maps the step reward
+    -1 * crash + 0.2 * high speed - 0.05 * lane change onto [0, 1], so a car that stands still earns
+    0.83 per step and one at top speed 1.0; arrival earns nothing, and the episode goes on after it.
+    With a collision penalty, PPO then learns to creep (measured: 2 % collisions, 6 % success in the
+    roundabout, results/all_scenarios_teacher/). The bonus makes arriving worth more than waiting.
+    Writes the added term to `goal_bonus` [1] (under "next" at every step, zeros at reset).
+    """
+
+    def __init__(self, coef: float, reward_key: str = "reward", arrived_key: str = ARRIVED_KEY) -> None:
+        if not coef > 0:
+            raise ValueError(f"goal bonus coefficient must be > 0 (leave the transform out for none), got {coef!r}")
+        super().__init__(in_keys=[reward_key], out_keys=[reward_key])
+        self.coef = float(coef)
+        self.reward_key = reward_key
+        self.arrived_key = arrived_key
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        reward = next_tensordict.get(self.reward_key)
+        bonus = self.coef * became_true(tensordict, next_tensordict, self.arrived_key, reward.shape).to(reward.dtype)
+        next_tensordict.set(GOAL_BONUS_KEY, bonus)
+        next_tensordict.set(self.reward_key, reward + bonus)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        tensordict_reset.set(GOAL_BONUS_KEY, torch.zeros((*tensordict_reset.batch_size, 1), dtype=torch.float32,
+                                                         device=tensordict_reset.device))
+        return tensordict_reset
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec[GOAL_BONUS_KEY] = Unbounded((*observation_spec.shape, 1), dtype=torch.float32,
+                                                     device=observation_spec.device)
+        return observation_spec
+
+
+def make_transforms(collision_penalty: float = 1.0, goal_bonus: float = 0.0) -> Compose:
+    """InitTracker, StepCounter, CollisionPenalty(collision_penalty), GoalBonus(goal_bonus) when
+    goal_bonus > 0 (without it the env's keys are as before), RewardSum (episode sum of the shaped reward)."""
+    if not goal_bonus >= 0:
+        raise ValueError(f"goal bonus must be >= 0, got {goal_bonus!r}")
+    shaping = [CollisionPenalty(collision_penalty)] + ([GoalBonus(goal_bonus)] if goal_bonus > 0 else [])
+    return Compose(InitTracker(), StepCounter(), *shaping, RewardSum())

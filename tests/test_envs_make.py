@@ -204,6 +204,27 @@ def test_no_penalty_without_crash_and_zero_coefficient():
     assert (rollout["next", "collision_penalty"] == 0).all()
 
 
+@pytest.mark.parametrize("name", ["merge", "highway"])
+def test_goal_bonus_exactly_on_the_first_arrival_step(name):
+    """goal_bonus > 0 adds the bonus once, on the step `arrived` first becomes True (merge: the merge
+    point passed, then arrived stays True; highway: the whole episode survived, on its last step);
+    the env's keys are unchanged without it."""
+    env = make_env(name, seed=3, goal_bonus=2.0, expert_labels=True)
+    rollout = env.rollout(60, DemonstratorPolicy(), break_when_any_done=True)
+    nxt = rollout["next"]
+    arrived = nxt["arrived"].squeeze(-1)
+    assert arrived.any() and not nxt["crashed"].any(), "the rule driver reaches the goal on this seed"
+    first = int(arrived.nonzero()[0])
+    expected = torch.zeros(len(arrived))
+    expected[first] = 2.0
+    torch.testing.assert_close(nxt["goal_bonus"].squeeze(-1), expected)
+    torch.testing.assert_close(nxt["reward"], nxt["env_reward"] + nxt["collision_penalty"] + nxt["goal_bonus"])
+    plain = make_env(name, seed=3)
+    assert "goal_bonus" not in plain.reset().keys() and "goal_bonus" not in plain.observation_spec.keys()
+    with pytest.raises(ValueError, match="goal bonus must be >= 0, got -1"):
+        make_env(name, goal_bonus=-1.0)
+
+
 def test_unknown_scenario_lists_valid_names():
     with pytest.raises(InputError) as err:
         make_env("autobahn")

@@ -142,6 +142,7 @@ class BCConfig(RunConfig):
 class PPOEnvConfig:
     scenarios: Any = field(default_factory=lambda: ["highway"])  # a name or a list: env k drives scenarios[k % n]
     collision_penalty: float = 1.0  # added (as -coefficient) to the reward on the crash step
+    goal_bonus: float = 0.0  # added to the reward on the step the goal is first reached (envs.transforms.GoalBonus)
     overrides: dict[str, Any] = field(default_factory=dict)  # highway-env config overrides for every scenario
 
 

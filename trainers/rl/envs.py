@@ -42,6 +42,8 @@ def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None) -> list[Callable[
     scenarios = scenario_list(cfg)
     overrides = env_overrides(cfg)
     slots = int(cfg.collector.num_workers) * int(cfg.collector.envs_per_worker)
+    goal_bonus = float(cfg.env.get("goal_bonus", 0.0))
+    shaping = {"goal_bonus": goal_bonus} if goal_bonus > 0 else {}  # (a factory without the argument still works)
     return [
         functools.partial(
             factory,
@@ -49,6 +51,7 @@ def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None) -> list[Callable[
             seed=int(cfg.seed) + 1000 * k,
             collision_penalty=float(cfg.env.collision_penalty),
             overrides=overrides,
+            **shaping,
         )
         for k in range(slots)
     ]
