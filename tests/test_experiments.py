@@ -37,26 +37,20 @@ def _run(args: list[str], timeout: float = 180) -> subprocess.CompletedProcess:
                           text=True, timeout=timeout)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def cost_of_each_model_config_once():
-    """prepare() counts every variant's FLOPs with a forward pass of the model (~1-4 s each on 2 cores);
-    the tests below prepare the same model configs at several sizes and experiments, so the cost of
-    each distinct config is computed once (by the real config_cost) and reused within this module."""
-    import copy
+def test_config_cost_is_counted_once_per_config(monkeypatch):
+    """prepare() asks for every variant's cost each time it runs; a config's FLOPs are counted once
+    per process (a forward pass under FlopCounterMode, 1-4 s each), and callers get a copy."""
+    from trainers.experiments import costs
 
-    from trainers.experiments import runner
-
-    real, seen = runner.config_cost, {}
-
-    def config_cost(model_cfg):
-        key = json.dumps(dict(model_cfg), sort_keys=True, default=str)
-        if key not in seen:
-            seen[key] = real(model_cfg)
-        return copy.deepcopy(seen[key])
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(runner, "config_cost", config_cost)
-        yield seen
+    built = []
+    real_build = costs.build_model
+    monkeypatch.setattr(costs, "build_model", lambda cfg: built.append(cfg) or real_build(cfg))
+    cfg = {"kind": "dense", "d_model": 32, "heads": 2}
+    first = costs.config_cost(cfg)
+    first["params"] = -1  # a caller's change must not reach the cache
+    second = costs.config_cost(dict(reversed(list(cfg.items()))))  # the same config, keys in another order
+    assert len(built) <= 1 and second["params"] > 0 and second["gflops"] > 0
+    assert costs.config_cost({**cfg, "d_model": 48})["params"] > second["params"]
 
 
 def _compose(*overrides: str):

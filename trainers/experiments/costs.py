@@ -11,6 +11,9 @@ are paired by round and a machine-load drift hits every variant alike.
 
 from __future__ import annotations
 
+import copy
+import functools
+import json
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -43,9 +46,19 @@ def model_cost(model: torch.nn.Module) -> dict[str, Any]:
 
 
 def config_cost(model_cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """The cost of a model config before training (random weights; the plan's estimate and width check)."""
-    torch.manual_seed(0)
-    return model_cost(build_model(dict(model_cfg)))
+    """The cost of a model config before training (random weights; the plan's estimate and width check).
+
+    Counted once per distinct config in a process (a forward pass under FlopCounterMode takes 1-4 s
+    on 2 cores, and `prepare()` asks for every variant each time it runs); a copy is returned."""
+    return copy.deepcopy(_config_cost(json.dumps(dict(model_cfg), sort_keys=True)))
+
+
+@functools.lru_cache(maxsize=None)
+def _config_cost(model_cfg_json: str) -> dict[str, Any]:
+    # the global RNG is left as it was: the random weights come from a generator seeded here
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(0)
+        return model_cost(build_model(json.loads(model_cfg_json)))
 
 
 def _load_model(path: str) -> torch.nn.Module:
