@@ -5,25 +5,24 @@
 import json, sys, collections
 import torch
 from envs.dataset import load_dataset
-from policies import load_policy, model_of
+from policies import load_policy
 from trainers.objectives.bc import bc_view
 
 ckpt, data = sys.argv[1], sys.argv[2]
 torch.set_num_threads(1)
-actor, _, meta = load_policy(ckpt)
+actor, _critic, _meta = load_policy(ckpt)
 man = json.load(open(f"{data}/manifest.json"))
 scen_of = {e["episode"]: e["scenario"] for e in man["episode_index"]}
 loaded = load_dataset(data, val_fraction=0.15, seed=0)
 for split, td in (("train", loaded.train), ("val", loaded.val)):
-    td = td.to_tensordict() if hasattr(td, "to_tensordict") else td
     view = bc_view(td, 0.99)
     preds = []
     with torch.no_grad():
         for s in range(0, view.batch_size[0], 256):
             out = actor[0](view[s:s+256].clone())
-            preds.append(out["logits"].argmax(-1) if "logits" in out.keys() else out["action_logits"].argmax(-1))
+            preds.append(out["logits"].argmax(-1))  # [b]
     pred = torch.cat(preds)
-    act = view["action"].reshape(pred.shape) if view["action"].ndim == pred.ndim else view["action"].argmax(-1)
+    act = view["action"]  # [N] int64
     ep = td["episode"].reshape(-1)
     stats = collections.defaultdict(lambda: [0, 0, collections.Counter(), collections.Counter()])
     for i in range(pred.shape[0]):
