@@ -44,7 +44,11 @@ class ModelConfig:
     d_model: int = 64
     heads: int = 4
     ffn_mult: int = 2  # FFN width of the shared trunk (query transformers, DenseADS block)
-    expert_ffn_mult: int = 4  # FFN width inside each expert (token MLP and query FFN)
+    expert_ffn_mult: int = 4  # FFN width inside each expert (query FFN, and the token MLP if on)
+    # False (the paper's expert, eq. interaction): F_expert = Norm(FC(x)). True: + a per-token MLP
+    # (4d wide) on the modality tokens, the expert of checkpoints written before 2026-12-20; it runs
+    # on the 32-77 key tokens of every sample and was about a third of a PPO update's compute.
+    expert_token_mlp: bool = False
     bev_hidden: int = 16  # first CNN stage width (second is 2x)
     num_ego_embed: int = 2  # learnable embedding tokens of the ego query
     planner_hidden: int = 128

@@ -297,8 +297,8 @@ class _LazyTokens:
 # --------------------------------------------------------------------------------------------
 class SparseExpert(nn.Module):
     """One sparse expert (paper eq. interaction): its modality embedding F_expert = Norm(FC(x))
-    refined by a token MLP, fused with the ego query by sparse MHCA(F_ego, F_expert, F_expert),
-    then an FFN. Returns the expert's update F̄_expert [b, L, d] (residual branch only; the MoSE
+    (refined by a token MLP only with ``expert_token_mlp``), fused with the ego query by sparse
+    MHCA(F_ego, F_expert, F_expert), then an FFN. Returns the expert's update F̄_expert [b, L, d] (residual branch only; the MoSE
     adds the weighted sum of the updates to F_ego)."""
 
     def __init__(self, name: str, in_features: int, cfg: ModelConfig):
@@ -308,8 +308,11 @@ class SparseExpert(nn.Module):
         self.pattern = cfg.expert_pattern(name)
         self.embed = nn.Linear(in_features, d)
         self.modality_norm = nn.LayerNorm(d)  # modality-specific normalisation
-        self.token_norm = nn.LayerNorm(d)
-        self.token_mlp = _ffn(d, cfg.expert_ffn_mult)
+        if cfg.expert_token_mlp:  # not in the paper (ModelConfig.expert_token_mlp)
+            self.token_norm = nn.LayerNorm(d)
+            self.token_mlp = _ffn(d, cfg.expert_ffn_mult)
+        else:
+            self.token_mlp = None
         self.query_norm = nn.LayerNorm(d)
         # C_i by what the tokens stand for (block: own track / polyline; sliding: the ego's history)
         self.attn = CrossAttention(d, cfg.heads, self.pattern, block_size=cfg.block_size, window=cfg.window,
@@ -318,9 +321,10 @@ class SparseExpert(nn.Module):
         self.ffn = _ffn(d, cfg.expert_ffn_mult)
 
     def keys(self, tokens: torch.Tensor) -> torch.Tensor:
-        """F_expert = Norm(FC(x)) + token MLP: [b, Lm, F_m] -> [b, Lm, d]."""
+        """F_expert = Norm(FC(x)) (eq. interaction's embedding; + token MLP with
+        ``expert_token_mlp``): [b, Lm, F_m] -> [b, Lm, d]."""
         x = self.modality_norm(self.embed(tokens))
-        return x + self.token_mlp(self.token_norm(x))
+        return x if self.token_mlp is None else x + self.token_mlp(self.token_norm(x))
 
     def forward(self, f_ego: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
         x = self.keys(tokens)  # F_expert [b, Lm, d]

@@ -38,6 +38,8 @@ from expertad.errors import InputError
 __all__ = [
     "CHECKPOINT_FORMAT",
     "SCHEMA_VERSION",
+    "MODEL_CFG_ADDED",
+    "read_model_cfg",
     "CheckpointError",
     "save_checkpoint",
     "signals_deferred",
@@ -54,6 +56,9 @@ CHECKPOINT_FORMAT = "expertad-checkpoint"
 # 3: the value head carries its PopArt target statistics (expertad/heads.py ValueHead buffers).
 SCHEMA_VERSION = 3
 REQUIRED_META = ("schema_version", "kind", "model_kind", "model_cfg", "obs_spec", "counters", "config")
+# ModelConfig fields added within schema 3, with the value that describes every file written before
+# the field existed (the model those files hold); read_model_cfg fills them in.
+MODEL_CFG_ADDED = {"expert_token_mlp": True}  # 2026-12-20: the paper's expert became the default
 KINDS = ("bc", "ppo")
 MODEL_KINDS = ("expert", "dense")
 
@@ -214,11 +219,19 @@ def load_checkpoint(
     missing = [k for k in REQUIRED_META if k not in meta]
     if missing:
         raise CheckpointError(f"{path}: wrong schema, meta lacks {', '.join(missing)}")
+    if isinstance(meta["model_cfg"], dict):
+        meta["model_cfg"] = read_model_cfg(meta["model_cfg"])
     if model_kind is not None and meta["model_kind"] != model_kind:
         raise CheckpointError(f"{path}: checkpoint holds model_kind={meta['model_kind']!r}, expected {model_kind!r}")
     if kind is not None and meta["kind"] != kind:
         raise CheckpointError(f"{path}: checkpoint kind={meta['kind']!r}, expected {kind!r}")
     return tensors, meta
+
+
+def read_model_cfg(model_cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """A checkpoint's stored model config with the fields added since it was written filled in
+    (MODEL_CFG_ADDED): a file from before `expert_token_mlp` existed holds the token-MLP expert."""
+    return {**MODEL_CFG_ADDED, **dict(model_cfg)}
 
 
 # ---------------------------------------------------------------------------------------------

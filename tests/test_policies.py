@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import pickle
 
 import pytest
@@ -106,6 +107,30 @@ def test_picklable_and_checkpoint_round_trip(tmp_path, expert):
     torch.testing.assert_close(out1["logits"], out2["logits"])
     with pytest.raises(CheckpointError, match="model_kind='expert', expected 'dense'"):
         load_policy(path, model_kind="dense")
+
+
+def test_a_checkpoint_from_before_expert_token_mlp_loads_as_the_token_mlp_expert(tmp_path):
+    """Files written before `expert_token_mlp` existed hold the token-MLP expert; their model_cfg
+    lacks the key, and loading fills in True (so the weights fit); a new file keeps what it says."""
+    torch.manual_seed(0)
+    old_actor, _ = make_actor_critic_from_config({**TINY, "expert_token_mlp": True}, DEFAULT_OBS_SHAPES)
+    assert any("token_mlp" in name for name, _ in model_of(old_actor).named_parameters())
+    path = save_policy(tmp_path / "old.pt", old_actor, kind="bc", counters={}, config={})
+    raw = torch.load(path, weights_only=True)
+    meta = json.loads(raw["meta"])
+    del meta["model_cfg"]["expert_token_mlp"]  # as written by the code before the field
+    raw["meta"] = json.dumps(meta)
+    torch.save(raw, path)
+    actor, _, loaded = load_policy(path)
+    assert loaded["model_cfg"]["expert_token_mlp"] is True
+    td = random_obs([4], seed=3)
+    old_actor.eval()
+    torch.testing.assert_close(actor(td.clone())["logits"], old_actor(td.clone())["logits"])
+    # the default (the paper's expert) has no token MLP and round-trips as such
+    new_actor, _ = make_actor_critic_from_config(TINY, DEFAULT_OBS_SHAPES)
+    assert not any("token_mlp" in name for name, _ in model_of(new_actor).named_parameters())
+    new_path = save_policy(tmp_path / "new.pt", new_actor, kind="bc", counters={}, config={})
+    assert load_policy(new_path)[2]["model_cfg"]["expert_token_mlp"] is False
 
 
 def test_checkpoint_errors(tmp_path):

@@ -8,7 +8,7 @@ experiment:
   variants:
     expert-ads: [model=expert]
     no-pa: [model=expert, model.use_pa=false]
-    dense-params: [model=dense, model.d_model=128, model.ffn_mult=4, model.planner_hidden=176, model.tau=32]
+    dense-params: [model=dense, model.d_model=128, model.ffn_mult=2, model.planner_hidden=116, model.tau=32]  # as table1.yaml
   claims:
     - {id: pa_transfers_scenarios, text: "the Perception Adapter transfers to unseen scenarios", a: no-pa,
        b: expert-ads, metric: driving_score, better: higher, split: unseen_scenarios}
