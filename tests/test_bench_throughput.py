@@ -12,10 +12,14 @@ def test_frame_costs_bounds(monkeypatch):
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
     args = SimpleNamespace(envs_per_worker=4, frames_per_batch=100)
-    # torchrl env 50 frames/s -> 20 ms; forward 8 ms per batch of 4 -> 2 ms/frame; update 1 s / 100 -> 10 ms/frame
-    costs = frame_costs({"raw": 60.0, "torchrl": 50.0}, update_s=1.0, forward_ms=8.0, args=args)
+    # the worker is what the collector-alone row measures: 1000 / 22 frames/s -> 22 ms a frame, of which
+    # torchrl env 50 frames/s -> 20 ms, forward 6 ms per batch of 4 -> 1.5 ms, the collector's own 0.5 ms;
+    # update 1 s / 100 -> 10 ms/frame
+    costs = frame_costs({"raw": 60.0, "torchrl": 50.0, "collector": 1e3 / 22.0}, update_s=1.0, forward_ms=6.0,
+                        args=args)
     assert costs["cores"] == 2
     assert costs["worker_ms"] == pytest.approx(22.0)
+    assert costs["collector_overhead_ms"] == pytest.approx(0.5)
     assert costs["update_ms"] == pytest.approx(10.0)
     # 1 worker: worker-bound (22 ms > 10 ms, and 2 cores cover 32 ms of work per frame in 16 ms)
     assert costs["ppo1_bound"] == pytest.approx(1e3 / 22.0)
@@ -30,7 +34,7 @@ def test_frame_costs_trainer_bound(monkeypatch):
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(16)), raising=False)
     args = SimpleNamespace(envs_per_worker=1, frames_per_batch=10)
-    costs = frame_costs({"raw": 100.0, "torchrl": 100.0}, update_s=0.5, forward_ms=0.0, args=args)
+    costs = frame_costs({"raw": 100.0, "torchrl": 100.0, "collector": 100.0}, update_s=0.5, forward_ms=0.0, args=args)
     # update 50 ms/frame > worker 10 ms/frame: the single-threaded trainer bounds both
     assert costs["ppo1_bound"] == pytest.approx(20.0)
     assert costs["ppo2_bound"] == pytest.approx(20.0)
@@ -44,7 +48,7 @@ def test_bad_options_are_refused_before_any_row_runs(monkeypatch, capsys):
     def row_ran(*args, **kwargs):
         raise AssertionError("a measurement row ran before the options were checked")
 
-    for name in ("policy_forward_ms", "raw_env_rate", "torchrl_env_rate", "ppo_rate", "sb3_rate"):
+    for name in ("policy_forward_ms", "raw_env_rate", "torchrl_env_rate", "collector_rate", "ppo_rate", "sb3_rate"):
         monkeypatch.setattr(throughput, name, row_ran)
     bad_batch = ["--no-sb3", "--frames", "64", "--frames-per-batch", "32", "--mini-batch-size", "64"]
     assert throughput.main(bad_batch) == 2

@@ -1,12 +1,16 @@
 """`expertad-bench throughput`: PPO training frames/s against the simulator's own rate, side by side.
 
-Rows, measured in one run, interleaved (raw, ppo x1, ppo x2, sb3, raw, ppo x1, ...), medians over
-`--repeats`:
+Rows, measured in one run, interleaved (raw, torchrl, ppo x1, ppo x2, collector, sb3, raw, ...), medians
+over `--repeats`:
 
 - raw gym env.step: highway-env's gymnasium env of the scenario (make_raw_env), random available
   actions, no observation building, no policy: the simulator's rate;
 - torchrl env.step: `envs.make_env` of the same scenario (structured observation, transforms),
   random actions, no policy;
+- collector alone: one PPO row's worker without the trainer: the trainer's own collector
+  (`make_collector`, in-process, sync) over the same envs (SerialEnv of `--envs-per-worker`) with
+  the model the PPO rows train, no update: what a worker really costs per frame (env steps, the
+  batched policy forward, torchrl's collector bookkeeping);
 - PPO, 1 worker / 2 workers: the real trainer (`trainers.rl.loop.train_ppo`) with
   MultiAsyncCollector (collection overlaps the update), steady-state frames/s (from the first
   batch's arrival; process start-up and the first batch excluded);
@@ -14,14 +18,15 @@ Rows, measured in one run, interleaved (raw, ppo x1, ppo x2, sb3, raw, ppo x1, .
   Kinematics observation (SB3 cannot read our nested structured observation), same frames per
   batch / minibatch / epochs, one process.
 
-Targets (issue 6): PPO x1 >= 0.95 x raw, PPO x2 >= 1.8 x PPO x1. Ratios are printed; the
+Targets (issue 15): PPO x2 >= 1.5 x SB3, PPO x1 >= 0.9 x the bound below. Ratios are printed; the
 machine's cores are shared, so read the ratios rather than absolute figures.
 
-Per-frame costs and the bounds they imply are printed too: a worker spends (torchrl env step +
-its share of one batched policy forward) per frame, the trainer spends (update time / frames per
-batch); with async collection they overlap on different cores, so W workers run at most at
-min(W / worker cost, 1 / trainer cost, min(cores, W + 1) / (worker cost + trainer cost)) frames/s
-(the last term: every frame's work shares the machine's cores).
+Per-frame costs and the bounds they imply are printed too: a worker spends what the collector-alone
+row measures per frame (for reference, also split as torchrl env step + its share of one batched
+policy forward), the trainer spends (update time / frames per batch); with async collection they
+overlap on different cores, so W workers run at most at min(W / worker cost, 1 / trainer cost,
+min(cores, W + 1) / (worker cost + trainer cost)) frames/s (the last term: every frame's work
+shares the machine's cores).
 """
 
 from __future__ import annotations
@@ -48,6 +53,8 @@ from expertad.errors import EXIT_BAD_INPUT, InputError
 from policies import make_actor_critic, model_of
 from trainers.common.cli import compose_config
 from trainers.config import plain_config, validate_config
+from trainers.rl.envs import make_env_fns, make_probe_env_fn
+from trainers.rl.learner import make_collector, shutdown_collector
 from trainers.rl.loop import train_ppo
 
 LIGHT_MODEL = ["model.d_model=32", "model.heads=2", "model.tau=16", "model.planner_hidden=64", "model.bev_hidden=8"]
@@ -102,6 +109,33 @@ def check_options(args) -> None:
     for workers in (1, 2):
         validate_config(compose_config("ppo_finetune", ppo_overrides("unused", args.scenario, args.frames, workers, args)),
                         "ppo")
+
+
+def collector_rate(scenario: str, frames: int, args) -> float:
+    """Frames/s of one PPO row's worker alone (module docstring): the trainer's collector, in-process
+    and sync, over the 1-worker row's envs and model, steady state (the first batch excluded)."""
+    overrides = [o for o in ppo_overrides("unused", scenario, frames, 1, args)
+                 if not o.startswith("collector.asynchronous")] + ["collector.asynchronous=false"]
+    cfg = compose_config("ppo_finetune", overrides)
+    torch.set_num_threads(1)
+    torch.manual_seed(args.seed)
+    probe = make_probe_env_fn(cfg)()
+    try:
+        actor, _ = make_actor_critic(probe, plain_config(cfg.model))
+    finally:
+        probe.close()
+    model_of(actor).set_router_noise(False)
+    actor.eval()
+    collector = make_collector(cfg, make_env_fns(cfg), actor, frames + int(cfg.collector.frames_per_batch))
+    try:
+        batches = iter(collector)
+        next(batches)  # start-up and the first batch
+        t0, n_frames = time.perf_counter(), 0
+        for batch in batches:
+            n_frames += batch.numel()
+        return n_frames / (time.perf_counter() - t0)
+    finally:
+        shutdown_collector(collector)
 
 
 def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:
@@ -160,7 +194,7 @@ def frame_costs(med: dict[str, float], update_s: float, forward_ms: float, args)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     env_ms = 1e3 / med["torchrl"]
     forward_share_ms = forward_ms / args.envs_per_worker  # one batched forward serves envs_per_worker frames
-    worker_ms = env_ms + forward_share_ms
+    worker_ms = 1e3 / med["collector"]  # measured: env steps + policy + the collector's own work
     update_ms = 1e3 * update_s / args.frames_per_batch
 
     def bound(workers: int) -> float:
@@ -169,6 +203,7 @@ def frame_costs(med: dict[str, float], update_s: float, forward_ms: float, args)
 
     ppo1_bound, ppo2_bound = bound(1), bound(2)
     return {"cores": cores, "raw_ms": 1e3 / med["raw"], "env_ms": env_ms, "forward_ms": forward_share_ms,
+            "collector_overhead_ms": worker_ms - env_ms - forward_share_ms,
             "update_ms": update_ms, "worker_ms": worker_ms, "ppo1_bound": ppo1_bound, "ppo2_bound": ppo2_bound}
 
 
@@ -200,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         print(f"expertad-bench throughput: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    rows: dict[str, list[float]] = {k: [] for k in ("raw", "torchrl", "ppo1", "ppo2", "sb3")}
+    rows: dict[str, list[float]] = {k: [] for k in ("raw", "torchrl", "collector", "ppo1", "ppo2", "sb3")}
     updates: dict[str, list[float]] = {"ppo1": [], "ppo2": []}
     forward: list[float] = []
     for rep in range(args.repeats):
@@ -211,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
             r = ppo_rate(args.scenario, args.frames, workers, args)
             rows[f"ppo{workers}"].append(r["fps"])
             updates[f"ppo{workers}"].append(r["update_s"])
+        rows["collector"].append(collector_rate(args.scenario, args.frames, args))
         if not args.no_sb3:
             s = sb3_rate(args.scenario, args.frames, args)
             if s is not None:
@@ -221,6 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     labels = {
         "raw": "raw gym env.step (random actions)",
         "torchrl": "torchrl make_env step (obs builder, random)",
+        "collector": "collector alone, 1 worker's envs + policy",
         "ppo1": "PPO training, 1 worker (async)",
         "ppo2": "PPO training, 2 workers (async)",
         "sb3": "SB3 PPO MlpPolicy on raw gym env",
@@ -233,26 +270,29 @@ def main(argv: list[str] | None = None) -> int:
     for key, label in labels.items():
         if key in med:
             print(f"{label:46s} {med[key]:9.1f}")
+    costs = frame_costs(med, statistics.median(updates["ppo1"]), statistics.median(forward), args)
     ratios = {
         "ppo1 / raw": med["ppo1"] / med["raw"],
-        "ppo1 / torchrl env": med["ppo1"] / med["torchrl"],
+        "ppo1 / collector alone": med["ppo1"] / med["collector"],
+        "ppo1 / its bound": med["ppo1"] / costs["ppo1_bound"],
         "ppo2 / ppo1": med["ppo2"] / med["ppo1"],
     }
     if "sb3" in med:
         ratios["ppo1 / sb3"] = med["ppo1"] / med["sb3"]
-    targets = {"ppo1 / raw": 0.95, "ppo2 / ppo1": 1.8}
+        ratios["ppo2 / sb3"] = med["ppo2"] / med["sb3"]
+    targets = {"ppo1 / its bound": 0.9, "ppo2 / sb3": 1.5}  # issue 15
     for name, value in ratios.items():
         target = targets.get(name)
         verdict = "" if target is None else f"  (target >= {target}: {'met' if value >= target else 'NOT met'})"
         print(f"{name:46s} {value:9.2f}{verdict}")
     print(f"{'median update time per batch, 1 / 2 workers [s]':46s} "
           f"{statistics.median(updates['ppo1']):.2f} / {statistics.median(updates['ppo2']):.2f}")
-    costs = frame_costs(med, statistics.median(updates["ppo1"]), statistics.median(forward), args)
-    print(f"\nper-frame costs [ms]: raw env.step {costs['raw_ms']:.2f}, torchrl env step {costs['env_ms']:.2f}, "
-          f"policy forward {costs['forward_ms']:.2f} (batch {args.envs_per_worker} / {args.envs_per_worker}), "
+    print(f"\nper-frame costs [ms]: raw env.step {costs['raw_ms']:.2f}, worker {costs['worker_ms']:.2f} (collector "
+          f"alone: torchrl env step {costs['env_ms']:.2f} + policy forward {costs['forward_ms']:.2f} (batch "
+          f"{args.envs_per_worker} / {args.envs_per_worker}) + collector {costs['collector_overhead_ms']:.2f}), "
           f"update {costs['update_ms']:.2f} (1 worker)")
-    print(f"bounds on {costs['cores']} cores: ppo1 / raw <= {costs['ppo1_bound'] / med['raw']:.2f}, "
-          f"ppo2 / ppo1 <= {costs['ppo2_bound'] / costs['ppo1_bound']:.2f} (if ppo1 ran at its bound)")
+    print(f"bounds on {costs['cores']} cores: ppo1 <= {costs['ppo1_bound']:.1f} frames/s, ppo2 <= "
+          f"{costs['ppo2_bound']:.1f} frames/s (min(W / worker, 1 / update, min(cores, W + 1) / (worker + update)))")
     if args.json:
         Path(args.json).write_text(json.dumps({"args": vars(args), "runs": rows, "medians": med, "ratios": ratios,
                                                "update_s": updates, "forward_ms": forward, "costs": costs},

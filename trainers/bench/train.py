@@ -2,22 +2,27 @@
 
     expertad-bench train [--batches 3 --repeats 3 --bc-steps 8 --json train.json]
 
-Rows, measured interleaved (previous, current, previous, current, ...) on one thread, medians:
+Three variants, measured interleaved (previous, same model, current, previous, ...) on one
+thread, medians:
 
-  ppo update   ms per frame of one PPO update on a collected batch (default Expert-ADS, highway,
-               `--frames-per-batch` frames from 4 envs, `--epochs` x minibatch `--mini-batch-size`):
-               GAE, then the epochs (trainers/rl/update.py, the trainer's own function).
-                 previous: stock GAE(value_network=critic) (2 trunk passes per frame: root and
-                           next) and Adam's per-tensor loop;
-                 current:  trainers/rl/values.py (one pass over the distinct observations) and
-                           fused Adam.
-               The GAE share is printed on its own.
+  previous     the code and model before issue 15's update work: stock GAE(value_network=critic)
+               (2 trunk passes per frame: root and next), Adam's / AdamW's per-tensor loop, and
+               the token-MLP expert (`model.expert_token_mlp=true`, the shipped checkpoints' model);
+  same model   the current code on that same token-MLP model: what the code alone gains;
+  current      the current code (trainers/rl/values.py: one pass over the distinct observations;
+               fused Adam / AdamW) on the default model, the paper's expert (F_expert = Norm(FC(x)),
+               eq. interaction).
+
+Rows:
+  ppo update   ms per frame of one PPO update on a collected batch (highway, `--frames-per-batch`
+               frames from 4 envs, `--epochs` x minibatch `--mini-batch-size`): GAE, then the
+               epochs (trainers/rl/update.py, the trainer's own function). The GAE share is
+               printed on its own.
   bc step      BC training samples/s on batches of the default dataset already in memory
-               (trainers/imitation/step.py, the trainer's own step):
-                 previous: AdamW's per-tensor loop; current: fused AdamW.
+               (trainers/imitation/step.py, the trainer's own step).
 
-Both variants start from the same weights and see the same batches; the ratio column is
-previous / current for times and current / previous for rates. `--json` writes every figure.
+Variants of one model start from the same weights; all see the same batches. The ratio column
+is previous / current for times and current / previous for rates. `--json` writes every figure.
 """
 
 from __future__ import annotations
@@ -54,34 +59,41 @@ def collect_batches(cfg, actor, batches: int):
         shutdown_collector(collector)
 
 
+# name -> (expert_token_mlp, current code)
+VARIANTS = {"previous": (True, False), "same_model": (True, True), "current": (False, True)}
+
+
 def ppo_update_costs(args) -> dict:
-    """Per-frame update cost [ms] (and its GAE part) of the previous and the current update."""
+    """Per-frame update cost [ms] (and its GAE part) of every variant (VARIANTS)."""
     cfg = compose_config("ppo_finetune", [
         "env.scenarios=[highway]", f"seed={args.seed}", "collector.num_workers=1", "collector.asynchronous=false",
         "collector.envs_per_worker=4", f"collector.frames_per_batch={args.frames_per_batch}",
         f"optim.num_epochs={args.epochs}", f"optim.mini_batch_size={args.mini_batch_size}", "loss.kl_bc_coeff=0"])
-    torch.manual_seed(args.seed)
     probe = make_probe_env_fn(cfg)()
+    models = {}
     try:
-        actor, critic = make_actor_critic(probe, dict(cfg.model))
+        for token_mlp in (True, False):
+            torch.manual_seed(args.seed)
+            actor, critic = make_actor_critic(probe, {**dict(cfg.model), "expert_token_mlp": token_mlp})
+            model_of(actor).set_router_noise(False)
+            actor.eval()
+            critic.eval()
+            models[token_mlp] = (actor, critic)
         obs_shapes = {k: tuple(probe.observation_spec[k].shape) for k in critic.in_keys}
     finally:
         probe.close()
-    model_of(actor).set_router_noise(False)
-    actor.eval()
-    critic.eval()
-    batches = collect_batches(cfg, actor, args.batches)
+    batches = collect_batches(cfg, models[False][0], args.batches)
     variants = {}
-    for name in ("previous", "current"):
-        a, c = copy.deepcopy((actor, critic))  # one copy: the critic still shares the actor's model
+    for name, (token_mlp, current_code) in VARIANTS.items():
+        a, c = copy.deepcopy(models[token_mlp])  # one copy: the critic still shares the actor's model
         actor_params, critic_params = split_parameters(a, c, obs_shapes)
         loss = make_loss(cfg, a)
-        if name == "previous":
+        if not current_code:
             adv = GAE(gamma=float(cfg.loss.gamma), lmbda=float(cfg.loss.gae_lambda), value_network=c,
                       average_gae=False, shifted=False, deactivate_vmap=True)
         else:
             adv = make_advantage(cfg, c)
-        variants[name] = (a, loss, adv, make_optimizer(cfg, actor_params, critic_params, fused=name == "current"))
+        variants[name] = (a, loss, adv, make_optimizer(cfg, actor_params, critic_params, fused=current_code))
     times = {name: {"update_ms": [], "gae_ms": []} for name in variants}
     for _ in range(args.repeats):
         for batch in batches:
@@ -101,21 +113,25 @@ def ppo_update_costs(args) -> dict:
 
 
 def bc_rates(args) -> dict:
-    """BC samples/s of the trainer's step with the previous (loop) and current (fused) AdamW."""
+    """BC samples/s of the trainer's step for every variant (VARIANTS; the code differs in AdamW:
+    per-tensor loop or fused)."""
     cfg = compose_config("bc", [f"seed={args.seed}"] + ([f"data.path={args.data}"] if args.data else []))
     mcfg = model_config(cfg.model)
     obs_shapes = obs_shapes_of_config(mcfg)
     train_data, _val, _manifest = make_bc_data(cfg, obs_shapes)
     weights = loss_weights(cfg.loss)
-    torch.manual_seed(args.seed)
-    actor, _ = make_actor_critic_from_config(mcfg.to_dict(), obs_shapes)
+    actors = {}
+    for token_mlp in (True, False):
+        torch.manual_seed(args.seed)
+        actors[token_mlp], _ = make_actor_critic_from_config({**mcfg.to_dict(), "expert_token_mlp": token_mlp},
+                                                             obs_shapes)
     variants = {}
-    for name in ("previous", "current"):
-        a = copy.deepcopy(actor)
+    for name, (token_mlp, current_code) in VARIANTS.items():
+        a = copy.deepcopy(actors[token_mlp])
         model = model_of(a)
         model.train()
         opt = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay),
-                                fused=name == "current")
+                                fused=current_code)
         variants[name] = (a, model, opt)
     idx = epoch_batches(len(train_data), int(cfg.train.batch_size), args.seed, 0)[: args.bc_steps]
     batches = [train_data[i] for i in idx]  # in memory before timing: the step is what is measured
@@ -151,18 +167,18 @@ def main(argv: list[str] | None = None) -> int:
             raise InputError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     torch.set_num_threads(1)
     result: dict = {"threads": 1}
-    print(f"{'row':44s} {'previous':>10s} {'current':>10s} {'ratio':>7s}")
+    print(f"{'row':44s} {'previous':>10s} {'same model':>10s} {'current':>10s} {'ratio':>7s}")
     if args.skip != "ppo":
         ppo = ppo_update_costs(args)
         result["ppo"] = ppo
         for key, label in (("update_ms", "PPO update [ms per frame]"), ("gae_ms", "  of which GAE [ms per frame]")):
-            prev, cur = ppo["previous"][key], ppo["current"][key]
-            print(f"{label:44s} {prev:10.2f} {cur:10.2f} {prev / cur:6.2f}x")
+            prev, same, cur = (ppo[name][key] for name in VARIANTS)
+            print(f"{label:44s} {prev:10.2f} {same:10.2f} {cur:10.2f} {prev / cur:6.2f}x")
     if args.skip != "bc":
         bc = bc_rates(args)
         result["bc"] = bc
-        prev, cur = bc["previous"]["samples_per_s"], bc["current"]["samples_per_s"]
-        print(f"{'BC training [samples/s]':44s} {prev:10.1f} {cur:10.1f} {cur / prev:6.2f}x")
+        prev, same, cur = (bc[name]["samples_per_s"] for name in VARIANTS)
+        print(f"{'BC training [samples/s]':44s} {prev:10.1f} {same:10.1f} {cur:10.1f} {cur / prev:6.2f}x")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)

@@ -264,6 +264,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
                                   mini_batch_size=int(cfg.optim.mini_batch_size),
                                   max_grad_norm=float(cfg.optim.max_grad_norm),
                                   recompute_advantage=adv_module if cfg.loss.recompute_advantage else None)
+            t_pushed = time.perf_counter()
             try:
                 push_weights(collector)
             except WorkerDied as err:  # a worker's env raised while the trainer was updating
@@ -288,6 +289,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             metrics["train/warmup"] = float(in_warmup)
             metrics["time/collect"] = t_collected - t_iter
             metrics["time/update"] = t_updated - t_collected
+            metrics["time/push_weights"] = t_updated - t_pushed  # part of time/update
             metrics["time/fps"] = n_frames / max(t_updated - t_iter, 1e-9)
             metrics["time/fps_total"] = (counters["frames"] - frames_at_start) / max(t_updated - t_start, 1e-9)
             if counters["frames"] > frames_first:
