@@ -55,3 +55,23 @@ def test_bad_options_are_refused_before_any_row_runs(monkeypatch, capsys):
     assert "optim.mini_batch_size=64" in capsys.readouterr().err
     assert throughput.main(["--scenario", "moon-base", "--no-sb3"]) == 2
     assert "moon-base" in capsys.readouterr().err
+
+
+def test_ratios_are_taken_per_repeat_from_that_repeats_rows(monkeypatch):
+    """A slow repeat (every row at half speed) leaves the per-repeat ratios as they were; ratios of
+    medians over repeats would mix a fast repeat's PPO with a slow repeat's collector."""
+    import os
+
+    from trainers.bench.throughput import repeat_ratios
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    args = SimpleNamespace(envs_per_worker=4, frames_per_batch=100)
+    rows = {"raw": [200.0, 100.0], "torchrl": [100.0, 50.0], "collector": [80.0, 40.0],
+            "ppo1": [72.0, 36.0], "ppo2": [90.0, 45.0], "sb3": [40.0, 20.0]}
+    # update 0.5 s / 100 frames = 5 ms/frame (fast repeat), 10 ms/frame (slow repeat)
+    ratios = repeat_ratios(rows, {"ppo1": [0.5, 1.0], "ppo2": [0.5, 1.0]}, [4.0, 8.0], args)
+    # fast repeat: worker 12.5 ms -> bound min(80, 200, 2000 / 17.5 = 114) = 80 frames/s
+    assert ratios["ppo1 / its bound"] == pytest.approx([0.9, 0.9])
+    assert ratios["ppo2 / sb3"] == pytest.approx([2.25, 2.25])
+    assert ratios["ppo1 / collector alone"] == pytest.approx([0.9, 0.9])
+    assert "ppo1 / sb3" in ratios and len(ratios["ppo2 / ppo1"]) == 2

@@ -142,7 +142,10 @@ def ppo_rate(scenario: str, frames: int, workers: int, args) -> dict:
     with tempfile.TemporaryDirectory() as run_dir:
         summary = train_ppo(compose_config("ppo_finetune", ppo_overrides(run_dir, scenario, frames, workers, args)))
     m = summary["last_metrics"]
-    return {"fps": float(m.get("time/fps_steady", m["time/fps_total"])), "update_s": float(m["time/update"])}
+    updates = summary["timings"]["update_s"]
+    # the median update of the steady-state batches (the first one warms up)
+    return {"fps": float(m.get("time/fps_steady", m["time/fps_total"])),
+            "update_s": float(statistics.median(updates[1:] or updates))}
 
 
 def policy_forward_ms(scenario: str, batch: int, args) -> float:
@@ -205,6 +208,23 @@ def frame_costs(med: dict[str, float], update_s: float, forward_ms: float, args)
     return {"cores": cores, "raw_ms": 1e3 / med["raw"], "env_ms": env_ms, "forward_ms": forward_share_ms,
             "collector_overhead_ms": worker_ms - env_ms - forward_share_ms,
             "update_ms": update_ms, "worker_ms": worker_ms, "ppo1_bound": ppo1_bound, "ppo2_bound": ppo2_bound}
+
+
+def repeat_ratios(rows: dict[str, list[float]], updates: dict[str, list[float]], forward: list[float],
+                  args) -> dict[str, list[float]]:
+    """The report's ratios, one value per repeat, each from that repeat's own rows (its bound from
+    its own collector and update figures)."""
+    out: dict[str, list[float]] = {}
+    for r in range(len(rows["ppo1"])):
+        row = {k: v[r] for k, v in rows.items() if len(v) > r}
+        bound = frame_costs(row, updates["ppo1"][r], forward[r], args)["ppo1_bound"]
+        values = {"ppo1 / raw": row["ppo1"] / row["raw"], "ppo1 / collector alone": row["ppo1"] / row["collector"],
+                  "ppo1 / its bound": row["ppo1"] / bound, "ppo2 / ppo1": row["ppo2"] / row["ppo1"]}
+        if "sb3" in row:
+            values.update({"ppo1 / sb3": row["ppo1"] / row["sb3"], "ppo2 / sb3": row["ppo2"] / row["sb3"]})
+        for name, value in values.items():
+            out.setdefault(name, []).append(value)
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -271,20 +291,16 @@ def main(argv: list[str] | None = None) -> int:
         if key in med:
             print(f"{label:46s} {med[key]:9.1f}")
     costs = frame_costs(med, statistics.median(updates["ppo1"]), statistics.median(forward), args)
-    ratios = {
-        "ppo1 / raw": med["ppo1"] / med["raw"],
-        "ppo1 / collector alone": med["ppo1"] / med["collector"],
-        "ppo1 / its bound": med["ppo1"] / costs["ppo1_bound"],
-        "ppo2 / ppo1": med["ppo2"] / med["ppo1"],
-    }
-    if "sb3" in med:
-        ratios["ppo1 / sb3"] = med["ppo1"] / med["sb3"]
-        ratios["ppo2 / sb3"] = med["ppo2"] / med["sb3"]
+    per_repeat = repeat_ratios(rows, updates, forward, args)
+    # each ratio is the median of its per-repeat ratios: both sides measured minutes apart in the
+    # same repeat, so the machine's drift between repeats cancels
+    ratios = {name: statistics.median(values) for name, values in per_repeat.items()}
     targets = {"ppo1 / its bound": 0.9, "ppo2 / sb3": 1.5}  # issue 15
     for name, value in ratios.items():
         target = targets.get(name)
         verdict = "" if target is None else f"  (target >= {target}: {'met' if value >= target else 'NOT met'})"
-        print(f"{name:46s} {value:9.2f}{verdict}")
+        each = ", ".join(f"{v:.2f}" for v in per_repeat[name])
+        print(f"{name:46s} {value:9.2f}{verdict}  [per repeat: {each}]")
     print(f"{'median update time per batch, 1 / 2 workers [s]':46s} "
           f"{statistics.median(updates['ppo1']):.2f} / {statistics.median(updates['ppo2']):.2f}")
     print(f"\nper-frame costs [ms]: raw env.step {costs['raw_ms']:.2f}, worker {costs['worker_ms']:.2f} (collector "
@@ -295,7 +311,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{costs['ppo2_bound']:.1f} frames/s (min(W / worker, 1 / update, min(cores, W + 1) / (worker + update)))")
     if args.json:
         Path(args.json).write_text(json.dumps({"args": vars(args), "runs": rows, "medians": med, "ratios": ratios,
-                                               "update_s": updates, "forward_ms": forward, "costs": costs},
+                                               "ratios_per_repeat": per_repeat, "update_s": updates,
+                                               "forward_ms": forward, "costs": costs},
                                               indent=2))
     return 0
 

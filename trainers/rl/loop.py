@@ -198,6 +198,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
     frames_at_start = int(counters["frames"])
     metrics: dict[str, float] = {}
     t_first, frames_first = None, 0
+    timings: dict[str, list[float]] = {"collect_s": [], "update_s": []}  # per batch, for the summary
 
     def env_failure(err: BaseException) -> EnvironmentFailure:
         last = ckpt_dir / "last.pt"
@@ -225,8 +226,6 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             t_collected = time.perf_counter()
             frames_before = int(counters["frames"])
             n_frames = data.numel()
-            if t_first is None:  # steady-state rate: from the first batch's arrival on
-                t_first, frames_first = t_collected, frames_before + n_frames
 
             # ---- schedules (functions of the frame counter: resume follows the same curve)
             in_warmup = frames_before < warmup
@@ -290,8 +289,15 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             metrics["time/collect"] = t_collected - t_iter
             metrics["time/update"] = t_updated - t_collected
             metrics["time/push_weights"] = t_updated - t_pushed  # part of time/update
+            timings["collect_s"].append(t_collected - t_iter)
+            timings["update_s"].append(t_updated - t_collected)
             metrics["time/fps"] = n_frames / max(t_updated - t_iter, 1e-9)
             metrics["time/fps_total"] = (counters["frames"] - frames_at_start) / max(t_updated - t_start, 1e-9)
+            if t_first is None:
+                # steady state: from the end of the first batch's update on. Each later batch adds its
+                # frames and its wait + update; start-up, the first batch and its update are excluded
+                # (timing from the first batch's arrival counted one update more than its frames).
+                t_first, frames_first = t_updated, counters["frames"]
             if counters["frames"] > frames_first:
                 metrics["time/fps_steady"] = (counters["frames"] - frames_first) / max(t_updated - t_first, 1e-9)
 
@@ -324,4 +330,4 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
     if not interrupted and counters["frames"] > last_ckpt_frames:
         save_last()
     return {"counters": dict(counters), "interrupted": interrupted, "last_metrics": metrics,
-            "checkpoint": str(ckpt_dir / "last.pt")}
+            "timings": timings, "checkpoint": str(ckpt_dir / "last.pt")}
