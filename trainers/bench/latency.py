@@ -6,6 +6,8 @@ Variants (measured side by side in one run, interleaved A B C A B C ... after a 
   expert            Expert-ADS, top-4 of 8 experts, sparse attention (block / sliding / top-k)
   expert_all_dense  the same weights with all 8 experts and dense attention (top_k=8, sparse_attention=False)
   dense             DenseADS (no PA, one dense prediction block over all modality tokens)
+  expert_token_mlp  Expert-ADS with a per-token MLP in every expert (`expert_token_mlp=True`): the
+                    default expert before 2026-12-20 and the shipped checkpoints' model
 
 Latency is per forward pass in eval mode under ``torch.inference_mode`` (median and inter-quartile
 range over many calls), at batch 1 and batch 64, with one thread and with all threads. GFLOPs are
@@ -32,7 +34,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from expertad import build_model
 
-VARIANTS = ("expert", "expert_all_dense", "dense")
+VARIANTS = ("expert", "expert_all_dense", "dense", "expert_token_mlp")
 
 
 def random_obs(cfg, batch: int, seed: int = 0) -> TensorDict:
@@ -62,7 +64,9 @@ def make_variants(overrides: dict | None = None, seed: int = 0) -> dict:
     all_dense = build_model({**base, "kind": "expert", "top_k": 8, "sparse_attention": False})
     all_dense.load_state_dict(expert.state_dict())  # same weights, only routing / attention differ
     dense = build_model({**base, "kind": "dense"})
-    models = {"expert": expert, "expert_all_dense": all_dense, "dense": dense}
+    # built last: the other variants draw the same initial weights as without it
+    token_mlp = build_model({**base, "kind": "expert", "top_k": 4, "sparse_attention": True, "expert_token_mlp": True})
+    models = {"expert": expert, "expert_all_dense": all_dense, "dense": dense, "expert_token_mlp": token_mlp}
     for m in models.values():
         m.eval()
     return models
@@ -164,6 +168,9 @@ def main(argv: list[str] | None = None) -> int:
     if "cpu_ms_b1" in ref:
         ratios["cpu_b1"] = results["expert"]["cpu_ms_b1"] / ref["cpu_ms_b1"]
         ratios["cpu_b64"] = results["expert"]["cpu_ms_b64"] / ref["cpu_ms_b64"]
+    old = results["expert_token_mlp"]  # the previous default expert: what the paper's embedding saves
+    vs_token_mlp = {key: results["expert"][key] / old[key] for key in
+                    ("latency_ms_b1", "latency_ms_b64", "cpu_ms_b1", "cpu_ms_b64", "gflops") if key in old}
     targets = {"latency_b1": 0.85, "latency_b64": 0.75, "gflops": 0.70, "cpu_b1": 0.85, "cpu_b64": 0.75}
     targets = {k: v for k, v in targets.items() if k in ratios}
     try:
@@ -182,6 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         "model_cfg": cfg.to_dict(),
         "variants": results,
         "ratios_expert_vs_all_dense": ratios,
+        "ratios_expert_vs_token_mlp": vs_token_mlp,
         "targets": targets,
         "targets_met": {k: ratios[k] <= v for k, v in targets.items()},
     }
@@ -204,6 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     print("expert / expert_all_dense: " + ", ".join(
         f"{k} {v:.3f} (target <= {targets[k]:.2f}{'' if v <= targets[k] else ', MISSED'})" if k in targets
         else f"{k} {v:.3f}" for k, v in ratios.items()))
+    print("expert / expert_token_mlp: " + ", ".join(f"{k} {v:.3f}" for k, v in vs_token_mlp.items()))
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as fh:
