@@ -14,11 +14,11 @@ from expertad.errors import EXIT_BAD_INPUT, InputError
 
 SUBCOMMANDS = {
     "env": "observation overhead vs raw env.step per scenario, 2-worker collector scaling",
-    "latency": "Expert-ADS vs all-experts dense vs DenseADS: latency, GFLOPs, params",
+    "latency": "Expert-ADS vs all-experts dense vs DenseADS vs the token-MLP expert: latency, GFLOPs, params",
     "collect": "dataset collection speed with 1 vs 2 workers",
-    "throughput": "PPO training frames/s vs raw env.step, 1 vs 2 workers (and SB3 if installed)",
+    "throughput": "PPO training frames/s vs raw env.step and the collector alone, 1 vs 2 workers (and SB3 if installed)",
     "sim": "stock vs accelerated (fast_sim) highway-env step time per scenario, interleaved",
-    "train": "PPO update cost per frame and BC samples/s, previous vs current update code, interleaved",
+    "train": "PPO update cost per frame and BC samples/s: previous code + model, current code, current model; interleaved",
 }
 
 
