@@ -12,8 +12,9 @@ over `--repeats`:
   the model the PPO rows train, no update: what a worker really costs per frame (env steps, the
   batched policy forward, torchrl's collector bookkeeping);
 - PPO, 1 worker / 2 workers: the real trainer (`trainers.rl.loop.train_ppo`) with
-  MultiAsyncCollector (collection overlaps the update), steady-state frames/s (from the first
-  batch's arrival; process start-up and the first batch excluded);
+  MultiAsyncCollector (collection overlaps the update), steady-state frames/s (`time/fps_steady`:
+  from the end of the first batch's update; process start-up, the first batch and its update
+  excluded);
 - SB3 PPO (if stable-baselines3 is installed): MlpPolicy on the raw gym env with highway-env's
   Kinematics observation (SB3 cannot read our nested structured observation), same frames per
   batch / minibatch / epochs, one process.
