@@ -35,3 +35,7 @@ sizes:
       eval:
         splits:
           heldout: {episodes: 15}
+  full:
+    seeds: [0, 1, 2]
+    recipe:
+      ppo: {total_frames: 8192}
