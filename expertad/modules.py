@@ -298,8 +298,8 @@ class _LazyTokens:
 class SparseExpert(nn.Module):
     """One sparse expert (paper eq. interaction): its modality embedding F_expert = Norm(FC(x))
     (refined by a token MLP only with ``expert_token_mlp``), fused with the ego query by sparse
-    MHCA(F_ego, F_expert, F_expert), then an FFN. Returns the expert's update F̄_expert [b, L, d] (residual branch only; the MoSE
-    adds the weighted sum of the updates to F_ego)."""
+    MHCA(F_ego, F_expert, F_expert), then an FFN. Returns the expert's update F̄_expert [b, L, d]
+    (residual branch only; the MoSE adds the weighted sum of the updates to F_ego)."""
 
     def __init__(self, name: str, in_features: int, cfg: ModelConfig):
         super().__init__()

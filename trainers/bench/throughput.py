@@ -112,6 +112,14 @@ def check_options(args) -> None:
                         "ppo")
 
 
+def rows_actor(cfg, env):
+    """The actor the PPO rows train, in collection mode (deterministic routing, eval), built from
+    `cfg.model` on `env`'s specs (the caller seeds the global RNG and sets the thread count)."""
+    actor, _ = make_actor_critic(env, plain_config(cfg.model))
+    model_of(actor).set_router_noise(False)
+    return actor.eval()
+
+
 def collector_rate(scenario: str, frames: int, args) -> float:
     """Frames/s of one PPO row's worker alone (module docstring): the trainer's collector, in-process
     and sync, over the 1-worker row's envs and model, steady state (the first batch excluded)."""
@@ -122,11 +130,9 @@ def collector_rate(scenario: str, frames: int, args) -> float:
     torch.manual_seed(args.seed)
     probe = make_probe_env_fn(cfg)()
     try:
-        actor, _ = make_actor_critic(probe, plain_config(cfg.model))
+        actor = rows_actor(cfg, probe)
     finally:
         probe.close()
-    model_of(actor).set_router_noise(False)
-    actor.eval()
     collector = make_collector(cfg, make_env_fns(cfg), actor, frames + int(cfg.collector.frames_per_batch))
     try:
         batches = iter(collector)
@@ -156,9 +162,7 @@ def policy_forward_ms(scenario: str, batch: int, args) -> float:
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     env = make_env(scenario, seed=args.seed)
-    actor, _ = make_actor_critic(env, plain_config(cfg.model))
-    model_of(actor).set_router_noise(False)
-    actor.eval()
+    actor = rows_actor(cfg, env)
     td = env.reset()
     env.close()
     td = td.expand(batch).clone() if batch > 1 else td

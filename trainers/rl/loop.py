@@ -286,11 +286,11 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             metrics["train/critic_lr"] = optimizer.param_groups[1]["lr"]
             metrics["train/kl_bc_coeff"] = float(loss_module.kl_bc_coeff)
             metrics["train/warmup"] = float(in_warmup)
-            metrics["time/collect"] = t_collected - t_iter
-            metrics["time/update"] = t_updated - t_collected
-            metrics["time/push_weights"] = t_updated - t_pushed  # part of time/update
             timings["collect_s"].append(t_collected - t_iter)
             timings["update_s"].append(t_updated - t_collected)
+            metrics["time/collect"] = timings["collect_s"][-1]
+            metrics["time/update"] = timings["update_s"][-1]
+            metrics["time/push_weights"] = t_updated - t_pushed  # part of time/update
             metrics["time/fps"] = n_frames / max(t_updated - t_iter, 1e-9)
             metrics["time/fps_total"] = (counters["frames"] - frames_at_start) / max(t_updated - t_start, 1e-9)
             if t_first is None:
