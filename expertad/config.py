@@ -44,11 +44,16 @@ class ModelConfig:
     d_model: int = 64
     heads: int = 4
     ffn_mult: int = 2  # FFN width of the shared trunk (query transformers, DenseADS block)
-    expert_ffn_mult: int = 4  # FFN width inside each expert (query FFN, and the token MLP if on)
+    expert_ffn_mult: int = 4  # FFN width inside each expert (the query FFN and the token MLP, when on)
     # False (the paper's expert, eq. interaction): F_expert = Norm(FC(x)). True: + a per-token MLP
     # (4d wide) on the modality tokens, the expert of checkpoints written before 2026-12-20; it runs
     # on the 32-77 key tokens of every sample and was about a third of a PPO update's compute.
     expert_token_mlp: bool = False
+    # True (default): the expert's update is MHCA(F_ego, F_expert, F_expert) followed by a pre-norm
+    # FFN (4d wide) on F_ego + MHCA, as in a transformer block. False: the MHCA output alone, the
+    # paper's eq. interaction to the letter; 15 % less forward compute, but it drove worse in the
+    # A/B of results/expert_ffn_full (collisions 63 % against 45 %, docs/model.md).
+    expert_ffn: bool = True
     bev_hidden: int = 16  # first CNN stage width (second is 2x)
     num_ego_embed: int = 2  # learnable embedding tokens of the ego query
     planner_hidden: int = 128

@@ -298,8 +298,9 @@ class _LazyTokens:
 class SparseExpert(nn.Module):
     """One sparse expert (paper eq. interaction): its modality embedding F_expert = Norm(FC(x))
     (refined by a token MLP only with ``expert_token_mlp``), fused with the ego query by sparse
-    MHCA(F_ego, F_expert, F_expert), then an FFN. Returns the expert's update F̄_expert [b, L, d]
-    (residual branch only; the MoSE adds the weighted sum of the updates to F_ego)."""
+    MHCA(F_ego, F_expert, F_expert) (followed by an FFN only with ``expert_ffn``). Returns the
+    expert's update F̄_expert [b, L, d] (residual branch only; the MoSE adds the weighted sum of
+    the updates to F_ego)."""
 
     def __init__(self, name: str, in_features: int, cfg: ModelConfig):
         super().__init__()
@@ -317,8 +318,11 @@ class SparseExpert(nn.Module):
         # C_i by what the tokens stand for (block: own track / polyline; sliding: the ego's history)
         self.attn = CrossAttention(d, cfg.heads, self.pattern, block_size=cfg.block_size, window=cfg.window,
                                    topk=cfg.topk_keys, key_sets=cfg.expert_key_sets(name))
-        self.ffn_norm = nn.LayerNorm(d)
-        self.ffn = _ffn(d, cfg.expert_ffn_mult)
+        if cfg.expert_ffn:  # not in eq. interaction; kept by default (ModelConfig.expert_ffn)
+            self.ffn_norm = nn.LayerNorm(d)
+            self.ffn = _ffn(d, cfg.expert_ffn_mult)
+        else:
+            self.ffn = None
 
     def keys(self, tokens: torch.Tensor) -> torch.Tensor:
         """F_expert = Norm(FC(x)) (eq. interaction's embedding; + token MLP with
@@ -329,7 +333,7 @@ class SparseExpert(nn.Module):
     def forward(self, f_ego: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
         x = self.keys(tokens)  # F_expert [b, Lm, d]
         h = self.attn(self.query_norm(f_ego), x)  # MHCA(F_ego, F_expert, F_expert)  [b, L, d]  (eq. interaction)
-        return h + self.ffn(self.ffn_norm(f_ego + h))
+        return self._refine(f_ego, h)
 
     def forward_pairs(self, f_tok: torch.Tensor, positions: torch.Tensor, tokens: torch.Tensor,
                       rows: torch.Tensor) -> torch.Tensor:
@@ -337,7 +341,11 @@ class SparseExpert(nn.Module):
         ``positions`` [P] of the samples ``rows`` [P] into ``tokens`` [B', Lm, F_m] -> [P, d]."""
         x = self.keys(tokens)  # [B', Lm, d]  once per sample that has a routed token
         h = self.attn.pairs(self.query_norm(f_tok), x, rows, positions)  # [P, d]
-        return h + self.ffn(self.ffn_norm(f_tok + h))
+        return self._refine(f_tok, h)
+
+    def _refine(self, query: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """F̄_expert: the MHCA output h itself (paper), or h + FFN(Norm(query + h)) with ``expert_ffn``."""
+        return h if self.ffn is None else h + self.ffn(self.ffn_norm(query + h))
 
 
 class MixtureOfSparseExperts(nn.Module):

@@ -58,7 +58,9 @@ SCHEMA_VERSION = 3
 REQUIRED_META = ("schema_version", "kind", "model_kind", "model_cfg", "obs_spec", "counters", "config")
 # ModelConfig fields added within schema 3, with the value that describes every file written before
 # the field existed (the model those files hold); read_model_cfg fills them in.
-MODEL_CFG_ADDED = {"expert_token_mlp": True}  # 2026-12-20: the paper's expert became the default
+# 2026-12-20: the paper's embedding became the default; 2026-12-21: the expert's FFN got a switch
+# (`expert_ffn`, still on by default)
+MODEL_CFG_ADDED = {"expert_token_mlp": True, "expert_ffn": True}
 KINDS = ("bc", "ppo")
 MODEL_KINDS = ("expert", "dense")
 
@@ -230,7 +232,8 @@ def load_checkpoint(
 
 def read_model_cfg(model_cfg: Mapping[str, Any]) -> dict[str, Any]:
     """A checkpoint's stored model config with the fields added since it was written filled in
-    (MODEL_CFG_ADDED): a file from before `expert_token_mlp` existed holds the token-MLP expert."""
+    (MODEL_CFG_ADDED): a file from before `expert_token_mlp` / `expert_ffn` existed holds the expert
+    with the token MLP / the query FFN."""
     return {**MODEL_CFG_ADDED, **dict(model_cfg)}
 
 

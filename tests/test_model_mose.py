@@ -183,3 +183,24 @@ def test_expert_load_has_one_definition_summing_to_one():
     torch.testing.assert_close(load.sum(), torch.tensor(1.0))
     torch.testing.assert_close(routing_stats(torch.full((5, 8), 1 / 8), mask)["load"], load)
     torch.testing.assert_close(expert_load(torch.ones(3, 8)), torch.full((8,), 1 / 8))
+
+
+@pytest.mark.parametrize("routing", ["sample", "token"])
+def test_expert_ffn_false_is_the_papers_mhca_and_the_default_adds_an_ffn(routing):
+    """eq. interaction: F̄_expert = MHCA(F_ego, F_expert, F_expert) with F_expert = Norm(FC(x)), no
+    more, with `expert_ffn=False`; the default adds h + FFN(Norm(F_ego + h)) and changes the update.
+    Both dispatch paths (per sample, per token pair) use the same expert."""
+    torch.manual_seed(0)
+    model = build_model({"routing": routing, "expert_ffn": False}).eval()
+    with_ffn = build_model({"routing": routing}).eval()
+    with_ffn.load_state_dict(model.state_dict(), strict=False)  # same weights apart from the FFNs
+    with torch.no_grad():
+        f_ego, tokens = trunk_inputs(model)
+        for name, expert in model.mose.experts.items():
+            assert expert.ffn is None and not hasattr(expert, "ffn_norm")
+            mhca = expert.attn(expert.query_norm(f_ego), expert.modality_norm(expert.embed(tokens[name])))
+            torch.testing.assert_close(expert(f_ego, tokens[name]), mhca)
+            other = with_ffn.mose.experts[name]
+            assert not torch.allclose(other(f_ego, tokens[name]), mhca, atol=1e-4)
+        n_ffn = sum(p.numel() for n, p in with_ffn.named_parameters() if ".ffn" in n and "mose.experts" in n)
+        assert sum(p.numel() for p in with_ffn.parameters()) - sum(p.numel() for p in model.parameters()) == n_ffn > 0

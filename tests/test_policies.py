@@ -109,28 +109,40 @@ def test_picklable_and_checkpoint_round_trip(tmp_path, expert):
         load_policy(path, model_kind="dense")
 
 
-def test_a_checkpoint_from_before_expert_token_mlp_loads_as_the_token_mlp_expert(tmp_path):
-    """Files written before `expert_token_mlp` existed hold the token-MLP expert; their model_cfg
-    lacks the key, and loading fills in True (so the weights fit); a new file keeps what it says."""
+def _has_part(actor, part: str) -> bool:
+    return any(name.startswith("mose.experts.") and f".{part}." in name
+               for name, _ in model_of(actor).named_parameters())
+
+
+@pytest.mark.parametrize("written_with, missing", [
+    ({"expert_token_mlp": True, "expert_ffn": True}, ("expert_token_mlp", "expert_ffn")),  # before 2026-12-20
+    ({"expert_token_mlp": False, "expert_ffn": True}, ("expert_ffn",)),  # 2026-12-20
+])
+def test_a_checkpoint_from_before_a_model_field_loads_as_the_model_it_holds(tmp_path, written_with, missing):
+    """Files written before `expert_token_mlp` / `expert_ffn` existed hold the expert with a token MLP /
+    a query FFN; their model_cfg lacks the key, and loading fills in True (so the weights fit); a new
+    file keeps what it says."""
     torch.manual_seed(0)
-    old_actor, _ = make_actor_critic_from_config({**TINY, "expert_token_mlp": True}, DEFAULT_OBS_SHAPES)
-    assert any("token_mlp" in name for name, _ in model_of(old_actor).named_parameters())
+    old_actor, _ = make_actor_critic_from_config({**TINY, **written_with}, DEFAULT_OBS_SHAPES)
+    assert _has_part(old_actor, "token_mlp") is written_with["expert_token_mlp"] and _has_part(old_actor, "ffn")
     path = save_policy(tmp_path / "old.pt", old_actor, kind="bc", counters={}, config={})
     raw = torch.load(path, weights_only=True)
     meta = json.loads(raw["meta"])
-    del meta["model_cfg"]["expert_token_mlp"]  # as written by the code before the field
+    for key in missing:  # as written by the code before the field
+        del meta["model_cfg"][key]
     raw["meta"] = json.dumps(meta)
     torch.save(raw, path)
     actor, _, loaded = load_policy(path)
-    assert loaded["model_cfg"]["expert_token_mlp"] is True
+    assert {k: loaded["model_cfg"][k] for k in written_with} == written_with
     td = random_obs([4], seed=3)
     old_actor.eval()
     torch.testing.assert_close(actor(td.clone())["logits"], old_actor(td.clone())["logits"])
-    # the default (the paper's expert) has no token MLP and round-trips as such
-    new_actor, _ = make_actor_critic_from_config(TINY, DEFAULT_OBS_SHAPES)
-    assert not any("token_mlp" in name for name, _ in model_of(new_actor).named_parameters())
+    # a new file keeps what it says: here without both parts (the paper's eq. interaction to the letter)
+    new_actor, _ = make_actor_critic_from_config({**TINY, "expert_ffn": False}, DEFAULT_OBS_SHAPES)
+    assert not _has_part(new_actor, "token_mlp") and not _has_part(new_actor, "ffn")
     new_path = save_policy(tmp_path / "new.pt", new_actor, kind="bc", counters={}, config={})
-    assert load_policy(new_path)[2]["model_cfg"]["expert_token_mlp"] is False
+    stored = load_policy(new_path)[2]["model_cfg"]
+    assert stored["expert_token_mlp"] is False and stored["expert_ffn"] is False
 
 
 def test_checkpoint_errors(tmp_path):

@@ -17,6 +17,7 @@ pa_regularizer: shannon  # soft top-tau entropy (eq. lambda_): shannon (Lei et a
 # MoSE (ablations: top_k, use_router, sparse_attention)
 num_experts: 8
 expert_token_mlp: false  # true: + a per-token MLP on each expert's modality tokens (not in the paper; checkpoints before 2026-12-20)
+expert_ffn: true  # an FFN after each expert's MHCA; false = eq. interaction to the letter (drove worse: results/expert_ffn_full)
 top_k: 4
 use_router: true  # false: all 8 experts with equal weight 1/8, no gate parameters
 routing: sample  # sample (one decision per sample) | token (per F_ego token, paper eq. gating)
