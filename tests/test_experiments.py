@@ -151,6 +151,20 @@ def test_every_experiment_expands_and_checks_at_every_size(name):
             assert any(o.startswith("data.path=") for o in cell.bc_overrides)
 
 
+def test_a_changed_default_model_changes_the_cell_hash(monkeypatch):
+    """The work folders key on the resolved model, not only on the overrides: when a default model
+    field changes (here: expert_ffn, as it did on 2026-12-21) an old run is not reused."""
+    from trainers.experiments import cells as cells_module
+
+    _plan, before, _costs = prepare(_compose("experiment=top_k", "size=smoke"))
+    real = cells_module.model_config
+    monkeypatch.setattr(cells_module, "model_config",
+                        lambda cfg: real(cfg).replace(expert_ffn=not real(cfg).expert_ffn))
+    _plan, after, _costs = prepare(_compose("experiment=top_k", "size=smoke"))
+    assert [c.variant for c in before] == [c.variant for c in after]
+    assert all(b.config_hash != a.config_hash and b.work_dir != a.work_dir for b, a in zip(before, after))
+
+
 def test_table1_dense_baselines_match_parameters_and_compute():
     _plan, _cells, costs = prepare(_compose("experiment=table1", "size=full"))
     expert, same_params, same_compute = costs["expert-ads"], costs["dense-params"], costs["dense-compute"]

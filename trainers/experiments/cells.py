@@ -6,6 +6,8 @@
 A cell's BC stage is exactly `python trainers/bc.py <cell.bc_overrides>` (the same Hydra
 composition of configs/bc.yaml) and its PPO stage `python trainers/ppo_finetune.py <cell.ppo_overrides>`.
 Work folders are `work_dir/<variant>-s<seed>-<config hash>`, so a changed recipe never reuses an old run.
+The hash covers the variant's resolved model (every ModelConfig field, defaults included), so a changed
+default model does not reuse one either.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
 
 from envs.scenarios import get_scenario
+from policies.models import model_config
 from trainers.bc import train as train_bc
 from trainers.common.cli import compose_config
 from trainers.config.schema import plain_config
@@ -109,6 +112,13 @@ def _ppo_variant_overrides(variant_overrides: list[str], base_ppo: DictConfig) -
     return keep
 
 
+def resolved_model(overrides: list[str]) -> dict[str, Any]:
+    """Every ModelConfig field of the model that BC builds under `overrides` (configs/model/*.yaml and
+    ModelConfig's own defaults included; observation sizes as configured, before the data sets them)."""
+    model_overrides = [o for o in overrides if o.split("=", 1)[0].lstrip("+~").split(".")[0] == "model"]
+    return model_config(compose("bc", model_overrides).model).to_dict()
+
+
 def make_cells(plan: Plan) -> list[Cell]:
     """Every selected variant x training seed (variant-major order), composed and checked by Hydra."""
     recipe = plan.recipe
@@ -122,8 +132,9 @@ def make_cells(plan: Plan) -> list[Cell]:
     base_ppo = compose("ppo_finetune", ["init=placeholder.pt"]) if ppo_frames > 0 else None
     cells = []
     for variant, overrides in plan.variants.items():
+        model = resolved_model(overrides)
         for seed in plan.seeds:
-            ident = {"variant": variant, "seed": seed, "overrides": overrides, "data": recipe["data"],
+            ident = {"variant": variant, "seed": seed, "overrides": overrides, "model": model, "data": recipe["data"],
                      "bc": recipe["bc"], "dagger": recipe["dagger"], "ppo": recipe["ppo"],
                      "eval": recipe["eval"]}
             digest = short_hash(ident)
