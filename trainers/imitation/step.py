@@ -17,11 +17,12 @@ def bc_step(actor, model: torch.nn.Module, batch: TensorDictBase, weights: Mappi
     """Forward the model on `batch` (actor[0]: every model output), the BC loss, backward, gradient
     clipping (`max_grad_norm` > 0), an optimiser step; returns the model outputs and the loss parts
     (with `grad_norm` when clipping)."""
-    out = actor[0](batch.clone())  # model outputs (logits, waypoints, value, routing)
+    out = actor[0](batch.copy())  # model outputs (logits, waypoints, value, routing) on a shallow copy:
+    # the model adds keys and never writes into its inputs, so the batch's tensors need no copy
     loss, parts = bc_loss(out, batch, weights)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     if max_grad_norm > 0:
-        parts["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(), float(max_grad_norm))
+        parts["grad_norm"] = torch.nn.utils.clip_grad_norm_(model.parameters(), float(max_grad_norm), foreach=True)
     optimizer.step()
     return out, parts

@@ -30,7 +30,7 @@ def validate_open_loop(actor, val: TensorDictBase, batch_size: int, weights: Map
     pred = {"ade": 0.0, "ade_n": 0.0, "fde": 0.0, "fde_n": 0.0, "occ": 0.0, "occ_n": 0}
     for start in range(0, val.batch_size[0], batch_size):
         batch = val[start : start + batch_size]
-        out = actor[0](batch.clone())  # the model outputs; no action sampling needed
+        out = actor[0](batch.copy())  # the model outputs (shallow copy: see step.py); no action sampling needed
         _, parts = bc_loss(out, batch, weights)
         b = batch.batch_size[0]
         for k, v in parts.items():

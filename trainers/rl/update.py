@@ -29,13 +29,15 @@ def ppo_epochs(data: TensorDictBase, loss_module, optimizer: torch.optim.Optimiz
     sums: dict[str, float] = {}
     count = 0
     n_frames = data.numel()
-    flat = data.reshape(-1)
+    # the loss reads the root frames and their advantages; the `next` observations (half of the
+    # bytes) only feed GAE, so the minibatches are gathered without them
+    flat = data.reshape(-1).exclude("next")
     for epoch in range(num_epochs):
         if epoch and recompute_advantage is not None:
             data = data.exclude("state_value", "advantage", "value_target")
             with torch.no_grad():
                 recompute_advantage(data)
-            flat = data.reshape(-1)
+            flat = data.reshape(-1).exclude("next")
         for idx in torch.randperm(n_frames).split(mini_batch_size):
             out = loss_module(flat[idx])
             loss = total_loss(out)
@@ -47,7 +49,7 @@ def ppo_epochs(data: TensorDictBase, loss_module, optimizer: torch.optim.Optimiz
                 for group in optimizer.param_groups:
                     params = [p for p in group["params"] if p.requires_grad and p.grad is not None]
                     if params:
-                        norm = float(torch.nn.utils.clip_grad_norm_(params, max_grad_norm))
+                        norm = float(torch.nn.utils.clip_grad_norm_(params, max_grad_norm, foreach=True))
                         key = f"grad_norm_{group['name']}"
                         sums[key] = sums.get(key, 0.0) + norm
                 optimizer.step()
