@@ -45,5 +45,5 @@ def test_tiny_run_prints_ppo_rows_and_writes_json(bench_runs):
     assert out.returncode == 0, out.stderr
     assert "PPO update [ms per frame]" in out.stdout and "of which GAE" in out.stdout
     result = json.loads(js.read_text())
-    for name in ("previous", "same_model", "current"):
+    for name in ("previous", "same_model", "current", "no_ffn"):
         assert result["ppo"][name]["update_ms"] > result["ppo"][name]["gae_ms"] > 0

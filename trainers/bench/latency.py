@@ -6,8 +6,9 @@ Variants (measured side by side in one run, interleaved A B C A B C ... after a 
   expert            Expert-ADS, top-4 of 8 experts, sparse attention (block / sliding / top-k)
   expert_all_dense  the same weights with all 8 experts and dense attention (top_k=8, sparse_attention=False)
   dense             DenseADS (no PA, one dense prediction block over all modality tokens)
-  expert_token_mlp  Expert-ADS with a per-token MLP in every expert (`expert_token_mlp=True`): the
-                    default expert before 2026-12-20 and the shipped checkpoints' model
+  expert_shipped    Expert-ADS with a per-token MLP and a query FFN in every expert
+                    (`expert_token_mlp=True, expert_ffn=True`): the default expert before 2026-12-20
+                    and the shipped checkpoints' model
 
 Latency is per forward pass in eval mode under ``torch.inference_mode`` (median and inter-quartile
 range over many calls), at batch 1 and batch 64, with one thread and with all threads. GFLOPs are
@@ -34,7 +35,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from expertad import build_model
 
-VARIANTS = ("expert", "expert_all_dense", "dense", "expert_token_mlp")
+VARIANTS = ("expert", "expert_all_dense", "dense", "expert_shipped")
 
 
 def random_obs(cfg, batch: int, seed: int = 0) -> TensorDict:
@@ -65,8 +66,9 @@ def make_variants(overrides: dict | None = None, seed: int = 0) -> dict:
     all_dense.load_state_dict(expert.state_dict())  # same weights, only routing / attention differ
     dense = build_model({**base, "kind": "dense"})
     # built last: the other variants draw the same initial weights as without it
-    token_mlp = build_model({**base, "kind": "expert", "top_k": 4, "sparse_attention": True, "expert_token_mlp": True})
-    models = {"expert": expert, "expert_all_dense": all_dense, "dense": dense, "expert_token_mlp": token_mlp}
+    shipped = build_model({**base, "kind": "expert", "top_k": 4, "sparse_attention": True, "expert_token_mlp": True,
+                           "expert_ffn": True})
+    models = {"expert": expert, "expert_all_dense": all_dense, "dense": dense, "expert_shipped": shipped}
     for m in models.values():
         m.eval()
     return models
@@ -168,8 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     if "cpu_ms_b1" in ref:
         ratios["cpu_b1"] = results["expert"]["cpu_ms_b1"] / ref["cpu_ms_b1"]
         ratios["cpu_b64"] = results["expert"]["cpu_ms_b64"] / ref["cpu_ms_b64"]
-    old = results["expert_token_mlp"]  # the previous default expert: what the paper's embedding saves
-    vs_token_mlp = {key: results["expert"][key] / old[key] for key in
+    old = results["expert_shipped"]  # the shipped checkpoints' expert: what the paper's expert saves
+    vs_shipped = {key: results["expert"][key] / old[key] for key in
                     ("latency_ms_b1", "latency_ms_b64", "cpu_ms_b1", "cpu_ms_b64", "gflops") if key in old}
     targets = {"latency_b1": 0.85, "latency_b64": 0.75, "gflops": 0.70, "cpu_b1": 0.85, "cpu_b64": 0.75}
     targets = {k: v for k, v in targets.items() if k in ratios}
@@ -189,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         "model_cfg": cfg.to_dict(),
         "variants": results,
         "ratios_expert_vs_all_dense": ratios,
-        "ratios_expert_vs_token_mlp": vs_token_mlp,
+        "ratios_expert_vs_shipped": vs_shipped,
         "targets": targets,
         "targets_met": {k: ratios[k] <= v for k, v in targets.items()},
     }
@@ -212,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     print("expert / expert_all_dense: " + ", ".join(
         f"{k} {v:.3f} (target <= {targets[k]:.2f}{'' if v <= targets[k] else ', MISSED'})" if k in targets
         else f"{k} {v:.3f}" for k, v in ratios.items()))
-    print("expert / expert_token_mlp: " + ", ".join(f"{k} {v:.3f}" for k, v in vs_token_mlp.items()))
+    print("expert / expert_shipped: " + ", ".join(f"{k} {v:.3f}" for k, v in vs_shipped.items()))
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w") as fh:

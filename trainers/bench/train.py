@@ -2,16 +2,21 @@
 
     expertad-bench train [--batches 3 --repeats 3 --bc-steps 8 --json train.json]
 
-Three variants, measured interleaved (previous, same model, current, previous, ...) on one
-thread, medians:
+Four variants, measured interleaved (previous, same model, current, no FFN, previous, ...) on
+one thread, medians:
 
   previous     the code and model before issue 15's update work: stock GAE(value_network=critic)
                (2 trunk passes per frame: root and next), Adam's / AdamW's per-tensor loop, and
-               the token-MLP expert (`model.expert_token_mlp=true`, the shipped checkpoints' model);
-  same model   the current code on that same token-MLP model: what the code alone gains;
+               the expert with a token MLP and an FFN after its MHCA (`model.expert_token_mlp=true`,
+               the shipped checkpoints' model);
+  same model   the current code on that same model: what the code alone gains;
   current      the current code (trainers/rl/values.py: one pass over the distinct observations;
-               fused Adam / AdamW) on the default model, the paper's expert (F_expert = Norm(FC(x)),
-               eq. interaction).
+               fused Adam / AdamW; minibatches without the `next` observations; foreach clipping)
+               on the default model: the paper's embedding F_expert = Norm(FC(x)), then MHCA and
+               the FFN;
+  no FFN       the current code on the expert without its FFN (`model.expert_ffn=false`, eq.
+               interaction to the letter). Not the default: it drove worse (results/expert_ffn_full);
+               printed to show what the FFN costs. The ratio column is previous / current.
 
 Rows:
   ppo update   ms per frame of one PPO update on a collected batch (highway, `--frames-per-batch`
@@ -59,8 +64,14 @@ def collect_batches(cfg, actor, batches: int):
         shutdown_collector(collector)
 
 
-# name -> (expert_token_mlp, current code)
-VARIANTS = {"previous": (True, False), "same_model": (True, True), "current": (False, True)}
+# name -> (model overrides, current code); the model overrides name the experts of the variant
+VARIANTS = {
+    "previous": ((("expert_token_mlp", True),), False),
+    "same_model": ((("expert_token_mlp", True),), True),
+    "current": ((), True),
+    "no_ffn": ((("expert_ffn", False),), True),
+}
+MODELS = tuple(dict.fromkeys(model for model, _code in VARIANTS.values()))  # distinct models, in order
 
 
 def ppo_update_costs(args) -> dict:
@@ -72,20 +83,20 @@ def ppo_update_costs(args) -> dict:
     probe = make_probe_env_fn(cfg)()
     models = {}
     try:
-        for token_mlp in (True, False):
+        for model in MODELS:
             torch.manual_seed(args.seed)
-            actor, critic = make_actor_critic(probe, {**dict(cfg.model), "expert_token_mlp": token_mlp})
+            actor, critic = make_actor_critic(probe, {**dict(cfg.model), **dict(model)})
             model_of(actor).set_router_noise(False)
             actor.eval()
             critic.eval()
-            models[token_mlp] = (actor, critic)
+            models[model] = (actor, critic)
         obs_shapes = {k: tuple(probe.observation_spec[k].shape) for k in critic.in_keys}
     finally:
         probe.close()
-    batches = collect_batches(cfg, models[False][0], args.batches)
+    batches = collect_batches(cfg, models[()][0], args.batches)
     variants = {}
-    for name, (token_mlp, current_code) in VARIANTS.items():
-        a, c = copy.deepcopy(models[token_mlp])  # one copy: the critic still shares the actor's model
+    for name, (model, current_code) in VARIANTS.items():
+        a, c = copy.deepcopy(models[model])  # one copy: the critic still shares the actor's model
         actor_params, critic_params = split_parameters(a, c, obs_shapes)
         loss = make_loss(cfg, a)
         if not current_code:
@@ -121,13 +132,12 @@ def bc_rates(args) -> dict:
     train_data, _val, _manifest = make_bc_data(cfg, obs_shapes)
     weights = loss_weights(cfg.loss)
     actors = {}
-    for token_mlp in (True, False):
+    for model in MODELS:
         torch.manual_seed(args.seed)
-        actors[token_mlp], _ = make_actor_critic_from_config({**mcfg.to_dict(), "expert_token_mlp": token_mlp},
-                                                             obs_shapes)
+        actors[model], _ = make_actor_critic_from_config({**mcfg.to_dict(), **dict(model)}, obs_shapes)
     variants = {}
-    for name, (token_mlp, current_code) in VARIANTS.items():
-        a = copy.deepcopy(actors[token_mlp])
+    for name, (model, current_code) in VARIANTS.items():
+        a = copy.deepcopy(actors[model])
         model = model_of(a)
         model.train()
         opt = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay),
@@ -167,18 +177,22 @@ def main(argv: list[str] | None = None) -> int:
             raise InputError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     torch.set_num_threads(1)
     result: dict = {"threads": 1}
-    print(f"{'row':44s} {'previous':>10s} {'same model':>10s} {'current':>10s} {'ratio':>7s}")
+    print(f"{'row':32s} {'previous':>10s} {'same model':>10s} {'current':>10s} {'no FFN':>10s} {'ratio':>7s}"
+          f" {'target':>7s}")
     if args.skip != "ppo":
         ppo = ppo_update_costs(args)
         result["ppo"] = ppo
-        for key, label in (("update_ms", "PPO update [ms per frame]"), ("gae_ms", "  of which GAE [ms per frame]")):
-            prev, same, cur = (ppo[name][key] for name in VARIANTS)
-            print(f"{label:44s} {prev:10.2f} {same:10.2f} {cur:10.2f} {prev / cur:6.2f}x")
+        for key, label, target in (("update_ms", "PPO update [ms per frame]", ">= 2x"),
+                                   ("gae_ms", "  of which GAE [ms per frame]", "")):
+            fig = {name: ppo[name][key] for name in VARIANTS}
+            row = " ".join(f"{x:10.2f}" for x in fig.values())
+            print(f"{label:32s} {row} {fig['previous'] / fig['current']:6.2f}x {target:>7s}")
     if args.skip != "bc":
         bc = bc_rates(args)
         result["bc"] = bc
-        prev, same, cur = (bc[name]["samples_per_s"] for name in VARIANTS)
-        print(f"{'BC training [samples/s]':44s} {prev:10.1f} {same:10.1f} {cur:10.1f} {cur / prev:6.2f}x")
+        fig = {name: bc[name]["samples_per_s"] for name in VARIANTS}
+        row = " ".join(f"{x:10.1f}" for x in fig.values())
+        print(f"{'BC training [samples/s]':32s} {row} {fig['current'] / fig['previous']:6.2f}x {'>= 2x':>7s}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(result, f, indent=2)
