@@ -258,10 +258,15 @@ def test_ctrl_c_during_a_checkpoint_write_lands_after_the_file_is_in_place(tmp_p
         real_save(obj, f)
 
     monkeypatch.setattr(checkpoint.torch, "save", save_interrupted)
-    handler = signal.getsignal(signal.SIGINT)
-    with pytest.raises(KeyboardInterrupt):
-        checkpoint.atomic_torch_save({"step": torch.tensor(2)}, path)
+    # Python's own Ctrl-C handler, whatever this process inherited: a shell's background job starts
+    # with SIGINT ignored, and then a deferred Ctrl-C is (rightly) ignored too
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            checkpoint.atomic_torch_save({"step": torch.tensor(2)}, path)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     monkeypatch.setattr(checkpoint.torch, "save", real_save)
     assert int(torch.load(path, weights_only=True)["step"]) == 2
     assert [p.name for p in tmp_path.iterdir()] == ["last.pt"]  # no temporary file left
-    assert signal.getsignal(signal.SIGINT) is handler
