@@ -18,6 +18,10 @@ one thread, medians:
                interaction to the letter). Not the default: it drove worse (results/expert_ffn_full);
                printed to show what the FFN costs. The ratio column is previous / current.
 
+Every variant runs the trainers' current epoch loop and BC step (minibatch gather, clipping, the
+shallow batch copy); "previous" differs in GAE and the optimiser, so it is a little faster than the
+old code was, and the ratios are conservative.
+
 Rows:
   ppo update   ms per frame of one PPO update on a collected batch (highway, `--frames-per-batch`
                frames from 4 envs, `--epochs` x minibatch `--mini-batch-size`): GAE, then the
