@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     if "cpu_ms_b1" in ref:
         ratios["cpu_b1"] = results["expert"]["cpu_ms_b1"] / ref["cpu_ms_b1"]
         ratios["cpu_b64"] = results["expert"]["cpu_ms_b64"] / ref["cpu_ms_b64"]
-    old = results["expert_shipped"]  # the shipped checkpoints' expert: what the paper's expert saves
+    old = results["expert_shipped"]  # the shipped checkpoints' expert: what the paper's embedding saves
     vs_shipped = {key: results["expert"][key] / old[key] for key in
                     ("latency_ms_b1", "latency_ms_b64", "cpu_ms_b1", "cpu_ms_b64", "gflops") if key in old}
     targets = {"latency_b1": 0.85, "latency_b64": 0.75, "gflops": 0.70, "cpu_b1": 0.85, "cpu_b64": 0.75}
