@@ -21,6 +21,8 @@ env:
   collision_penalty: 1.0    # added (as -coefficient) to the reward on the crash step
   goal_bonus: 0.0           # added to the reward on the step the goal is first reached; 0 = none
                             # (highway-env pays nothing for arriving: envs/transforms.py GoalBonus)
+  teacher: rule             # who labels every visited state for loss.teacher_coeff (envs.demonstrator kinds;
+                            # "teacher" = the search in 4 scenarios, ~0.5 s a decision on a free core)
   overrides: {}             # highway-env config overrides applied to every training scenario
 
 collector:
@@ -51,6 +53,9 @@ loss:
   switch_coeff: 0.01        # alpha_4 of the switch (load-balancing) loss
   kl_bc_coeff: 0.1          # initial weight of KL(pi_BC || pi); 0 disables the anchor
   kl_bc_decay_frames: 20000 # the weight decays linearly to 0 over this many frames after warm-up
+  teacher_coeff: 0.0        # initial weight of CE(env.teacher's action, pi) on the states PPO visits
+                            # (kickstarting, Schmitt et al. 2018; DAgger's labels in the RL update); 0 = off
+  teacher_decay_frames: 0   # its linear decay to 0 after warm-up; 0 = constant
   recompute_advantage: false  # recompute GAE before every epoch (sota) instead of once per batch (CleanRL)
   value_trunk_grad: null    # value-loss gradients into the shared trunk: null = auto (off with init, so the
                             # critic trains its head only and cannot rewrite the BC features; on from scratch)

@@ -101,3 +101,12 @@ def test_cli_user_errors_are_one_line_with_exit_2(script, trainer, tmp_path, ren
     proc = run("no_such_key=1")
     assert proc.returncode == 2 and "no_such_key" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("recipe", sorted(p.stem for p in (ROOT / "configs" / "recipe").glob("*.yaml")))
+def test_every_shipped_recipe_composes_and_validates(recipe):
+    trainer = "bc" if recipe.startswith("bc_") else "ppo"
+    cfg = compose_config("bc" if trainer == "bc" else "ppo_finetune", ["run_dir=/tmp/x", f"recipe={recipe}"])
+    validate_config(cfg, trainer)
+    if recipe == "ppo_all_scenarios_kickstart":  # over ppo_all_scenarios_teacher, with the teacher term
+        assert cfg.loss.teacher_coeff > 0 and cfg.env.teacher == "rule" and cfg.env.goal_bonus == 5.0

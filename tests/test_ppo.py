@@ -155,6 +155,43 @@ def test_kl_anchor_without_bc_logits_is_a_clear_error():
         make_loss(actor, kl_bc_coeff=0.1)(random_batch(actor))
 
 
+def test_teacher_term_is_the_cross_entropy_to_the_labels_on_available_actions():
+    torch.manual_seed(0)
+    actor = make_tiny_actor()
+    batch = random_batch(actor)
+    labels = torch.randint(0, N_ACTIONS, (batch.shape[0],))
+    labels[0] = 0  # row 0 masks action 0 (random_batch): this label must be left out
+    batch["expert_action"] = labels
+    loss = make_loss(actor, teacher_coeff=0.5)
+    out = loss(batch)
+    logits = batch["logits"]  # the collected logits: same weights, same inputs as the loss's pass
+    keep = batch["action_mask"].gather(-1, labels[:, None]).squeeze(-1)
+    assert not keep[0] and keep.sum() < batch.shape[0]
+    expected = torch.nn.functional.cross_entropy(logits[keep], labels[keep])
+    assert torch.isfinite(out["teacher_ce"]) and torch.allclose(out["teacher_ce"], expected, atol=1e-5)
+    assert torch.allclose(out["loss_teacher"], 0.5 * expected, atol=1e-5)
+    agreement = (logits[keep].argmax(-1) == labels[keep]).float().mean()
+    assert torch.allclose(out["teacher_agreement"], agreement)
+    # its gradient moves the policy towards the teacher: one step on it alone lowers the CE
+    opt = torch.optim.SGD(actor.parameters(), lr=0.5)
+    opt.zero_grad()
+    out["loss_teacher"].backward()
+    opt.step()
+    assert loss(batch)["teacher_ce"] < out["teacher_ce"]
+    assert "loss_teacher" in total_loss_keys(out)
+
+
+def total_loss_keys(out):
+    return [key for key in out.keys() if key.startswith("loss_")]
+
+
+def test_teacher_term_without_labels_is_a_clear_error_and_off_by_default():
+    actor = make_tiny_actor()
+    with pytest.raises(KeyError, match="expert_action"):
+        make_loss(actor, teacher_coeff=0.1)(random_batch(actor))
+    assert "loss_teacher" not in make_loss(actor)(random_batch(actor)).keys()
+
+
 def test_categorical_kl_handles_masked_actions():
     p = torch.tensor([[0.0, 1.0, -1e9], [1.0, 1.0, float("-inf")]])
     q = torch.tensor([[1.0, 0.0, -1e9], [1.0, 1.0, float("-inf")]])
@@ -243,6 +280,20 @@ def test_two_iterations_end_to_end(tmp_path):
     assert (scalars / "train" / "approx_kl.csv").exists() and (scalars / "eval" / "driving_score.csv").exists()
 
 
+def test_teacher_labels_reach_the_update_end_to_end(tmp_path):
+    from trainers.ppo_finetune import train
+
+    init = tmp_path / "bc.pt"
+    write_bc_checkpoint(init)
+    cfg = make_cfg(tmp_path / "run", f"init={init}", "loss.teacher_coeff=0.5", "loss.teacher_decay_frames=64",
+                   "env.teacher=rule")
+    metrics = train(cfg)["last_metrics"]
+    assert 0.0 <= metrics["train/teacher_agreement"] <= 1.0 and metrics["train/teacher_ce"] > 0
+    # second batch at frame 16 of a 64-frame decay after no warm-up: 0.5 * (1 - 16 / 64)
+    assert metrics["train/teacher_coeff"] == pytest.approx(0.375)
+    assert metrics["train/loss_teacher"] > 0
+
+
 def test_actor_frozen_during_critic_warmup(tmp_path):
     from trainers.ppo_finetune import train
 
@@ -323,6 +374,8 @@ def _never_called(*args, **kwargs):
     ("env.scenarios=[highway,merge]", "collector.num_workers=1"),
     ("collector.envs_per_worker=0", "collector.envs_per_worker=0"),
     ("collector.envs_per_worker=3", "expected a multiple of collector.envs_per_worker=3"),
+    ("env.teacher=oracle", "env.teacher='oracle': expected rule"),
+    ("loss.teacher_coeff=-1", "loss.teacher_coeff=-1"),
 ])
 def test_invalid_config_rejected_before_any_env(tmp_path, override, message):
     from trainers.ppo_finetune import train

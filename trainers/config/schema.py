@@ -143,6 +143,9 @@ class PPOEnvConfig:
     scenarios: Any = field(default_factory=lambda: ["highway"])  # a name or a list: env k drives scenarios[k % n]
     collision_penalty: float = 1.0  # added (as -coefficient) to the reward on the crash step
     goal_bonus: float = 0.0  # added to the reward on the step the goal is first reached (envs.transforms.GoalBonus)
+    # the demonstrator kind (envs.demonstrator.DEMONSTRATOR_KINDS) that labels every visited state
+    # for the teacher term (loss.teacher_coeff > 0); "teacher" runs the search in 4 scenarios (~0.5 s a decision)
+    teacher: str = "rule"
     overrides: dict[str, Any] = field(default_factory=dict)  # highway-env config overrides for every scenario
 
 
@@ -183,6 +186,8 @@ class PPOLossConfig:
     switch_coeff: float = 0.01  # alpha_4 of the switch (load-balancing) loss
     kl_bc_coeff: float = 0.1  # initial weight of KL(pi_BC || pi); 0 disables the anchor
     kl_bc_decay_frames: int = 20000
+    teacher_coeff: float = 0.0  # initial weight of CE(teacher action, pi) on the visited states (kickstarting); 0 = off
+    teacher_decay_frames: int = 0  # linear decay to 0 over this many frames after warm-up; 0 = constant
     recompute_advantage: bool = False
     value_trunk_grad: Optional[bool] = None  # null = auto (off with init, on from scratch)
     value_norm: bool = True  # PopArt value-target normalisation (expertad/heads.py ValueHead)

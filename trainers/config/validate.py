@@ -228,9 +228,11 @@ def _ppo(c: _Checker, model_cfg: Mapping[str, Any] | None) -> None:
     c.need("loss.gamma", ((lambda v: is_num(v) and 0 < v <= 1), "a number in (0, 1]"))
     c.need("loss.gae_lambda", ((lambda v: is_num(v) and 0 <= v <= 1), "a number in [0, 1]"))
     c.need("loss.clip_epsilon", ((lambda v: is_num(v) and 0 < v < 1), "a number in (0, 1)"))
-    for name in ("entropy_coeff", "critic_coeff", "switch_coeff", "kl_bc_coeff"):
+    for name in ("entropy_coeff", "critic_coeff", "switch_coeff", "kl_bc_coeff", "teacher_coeff"):
         c.need(f"loss.{name}", num_at_least(0))
     c.need("loss.kl_bc_decay_frames", int_at_least(0))
+    c.need("loss.teacher_decay_frames", int_at_least(0))
+    c.need("env.teacher", ((lambda v: v in DEMONSTRATOR_KINDS), " | ".join(DEMONSTRATOR_KINDS)))
     c.need("loss.value_norm_beta", ((lambda v: is_num(v) and 0 < v <= 1), "a number in (0, 1]"))
     c.need("loss.loss_critic_type", ((lambda v: v in ("l1", "l2", "smooth_l1")), "one of l1, l2, smooth_l1"))
     c.need("env.collision_penalty", num_at_least(0))

@@ -43,7 +43,10 @@ def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None) -> list[Callable[
     overrides = env_overrides(cfg)
     slots = int(cfg.collector.num_workers) * int(cfg.collector.envs_per_worker)
     goal_bonus = float(cfg.env.get("goal_bonus", 0.0))
-    shaping = {"goal_bonus": goal_bonus} if goal_bonus > 0 else {}  # (a factory without the argument still works)
+    # only the arguments a run uses, so a factory without them still works
+    extra: dict[str, Any] = {"goal_bonus": goal_bonus} if goal_bonus > 0 else {}
+    if float(cfg.loss.get("teacher_coeff", 0.0)) > 0:  # the teacher term: label every visited state
+        extra.update(expert_labels=True, demonstrator=str(cfg.env.get("teacher", "rule")))
     return [
         functools.partial(
             factory,
@@ -51,7 +54,7 @@ def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None) -> list[Callable[
             seed=int(cfg.seed) + 1000 * k,
             collision_penalty=float(cfg.env.collision_penalty),
             overrides=overrides,
-            **shaping,
+            **extra,
         )
         for k in range(slots)
     ]

@@ -216,6 +216,7 @@ def make_loss(cfg, actor):
         normalize_advantage=bool(cfg.loss.normalize_advantage),
         switch_coeff=float(cfg.loss.switch_coeff),
         kl_bc_coeff=float(cfg.loss.kl_bc_coeff),
+        teacher_coeff=float(cfg.loss.get("teacher_coeff", 0.0)),
         value_std=model.value_target_std if cfg.loss.get("value_norm", True) else None,
     )
 

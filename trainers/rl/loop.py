@@ -41,7 +41,7 @@ from trainers.rl.learner import (
     shutdown_collector,
     split_parameters,
 )
-from trainers.rl.schedules import actor_lr_scale, anneal_scale, kl_bc_coeff_at
+from trainers.rl.schedules import actor_lr_scale, anneal_scale, decaying_coeff_at
 from trainers.rl.update import ppo_epochs
 
 
@@ -235,8 +235,12 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             for group in optimizer.param_groups:
                 group["lr"] = group["base_lr"] * g_scale * (a_scale if group["name"] == "actor" else 1.0)
             if anchor is not None:
-                loss_module.kl_bc_coeff.fill_(kl_bc_coeff_at(frames_before, float(cfg.loss.kl_bc_coeff), warmup,
-                                                             int(cfg.loss.kl_bc_decay_frames)))
+                loss_module.kl_bc_coeff.fill_(decaying_coeff_at(frames_before, float(cfg.loss.kl_bc_coeff), warmup,
+                                                                 int(cfg.loss.kl_bc_decay_frames)))
+            teacher_coeff = float(cfg.loss.get("teacher_coeff", 0.0))
+            if teacher_coeff > 0:
+                loss_module.teacher_coeff.fill_(decaying_coeff_at(frames_before, teacher_coeff, warmup,
+                                                                  int(cfg.loss.teacher_decay_frames)))
 
             # ---- advantages, BC logits
             # GAE computes value and next value with the current critic (the actor's collected
@@ -281,10 +285,11 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
                 metrics[f"train/{names.get(key, key)}"] = value
             metrics["train/loss"] = sum(metrics.get(f"train/{k}", 0.0) for k in
                                               ("loss_objective", "loss_critic", "loss_entropy", "loss_switch",
-                                               "loss_kl_bc"))
+                                               "loss_kl_bc", "loss_teacher"))
             metrics["train/actor_lr"] = optimizer.param_groups[0]["lr"]
             metrics["train/critic_lr"] = optimizer.param_groups[1]["lr"]
             metrics["train/kl_bc_coeff"] = float(loss_module.kl_bc_coeff)
+            metrics["train/teacher_coeff"] = float(loss_module.teacher_coeff)
             metrics["train/warmup"] = float(in_warmup)
             timings["collect_s"].append(t_collected - t_iter)
             timings["update_s"].append(t_updated - t_collected)

@@ -15,7 +15,8 @@ __all__ = ["LOGGED_LOSS_KEYS", "ppo_epochs"]
 
 # loss outputs averaged over the minibatches and logged as train/<key>
 LOGGED_LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy", "loss_switch", "loss_kl_bc", "kl_approx",
-                    "clip_fraction", "entropy", "explained_variance", "switch_loss", "kl_bc", "ESS")
+                    "clip_fraction", "entropy", "explained_variance", "switch_loss", "kl_bc", "ESS",
+                    "loss_teacher", "teacher_ce", "teacher_agreement")
 
 
 def ppo_epochs(data: TensorDictBase, loss_module, optimizer: torch.optim.Optimizer, *, num_epochs: int,
