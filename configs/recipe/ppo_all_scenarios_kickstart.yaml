@@ -5,6 +5,9 @@
 # too slow to label every PPO frame), and CE(label, pi) is added to the PPO loss at a constant weight:
 #   python trainers/ppo_finetune.py recipe=ppo_all_scenarios_kickstart init=RUN_DIR/checkpoints/best.pt \
 #       run_dir=runs/all8t/expert-ads-kick
+# Measured (results/ppo_teacher_term/): WORSE than plain PPO from the same BC policy, 41 % against 30 %
+# collisions on the test seeds (p = 0.001); at loss.teacher_coeff=0.1 loss.teacher_decay_frames=24576 equal
+# (30 %). Kept as the measured configuration, not as a recommendation.
 defaults:
   - ppo_all_scenarios_teacher
   - _self_
