@@ -178,11 +178,8 @@ def test_teacher_term_is_the_cross_entropy_to_the_labels_on_available_actions():
     out["loss_teacher"].backward()
     opt.step()
     assert loss(batch)["teacher_ce"] < out["teacher_ce"]
-    assert "loss_teacher" in total_loss_keys(out)
-
-
-def total_loss_keys(out):
-    return [key for key in out.keys() if key.startswith("loss_")]
+    # the trainer optimises total_loss: the term is part of it
+    assert torch.allclose(total_loss(out) - total_loss(out.exclude("loss_teacher")), out["loss_teacher"], atol=1e-6)
 
 
 def test_teacher_term_without_labels_is_a_clear_error_and_off_by_default():
