@@ -42,6 +42,8 @@ loss:
   perception_coeff: 0.1   # alpha_1 * L_perc (BCE of perc_bev on the current occupancy / drivable share)
   prediction_coeff: 0.2   # alpha_2 * L_pred (masked L2 [m] of pred_agents on future_agents)
   gamma: 0.99           # discount of the returns-to-go
+  action_weighting: none      # none | balanced: weight the action CE's classes by inverse frequency in the logged data
+  action_weighting_power: 1.0 # p of w_c = (N / (C (n_c + 1)))^p (1 = balanced; trainers/objectives/bc.py)
 
 dagger:
   rounds: 0             # DAgger rounds after the BC epochs (0 = plain BC)

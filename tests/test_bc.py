@@ -18,7 +18,7 @@ from trainers.common.cli import compose_config
 from trainers.imitation.dagger import load_part
 from trainers.imitation.data import epoch_batches
 from trainers.imitation.validation import validate_open_loop
-from trainers.objectives.bc import bc_view, returns_to_go
+from trainers.objectives.bc import action_class_weights, bc_loss, bc_view, returns_to_go
 from policies.checkpoint import CheckpointError, load_checkpoint
 from trainers.evaluation.open_loop import OpenLoopMetrics, planned_collisions
 
@@ -72,6 +72,42 @@ def test_open_loop_metrics():
     assert res["action_accuracy"] == 1.0 and res["l2_1s"] == 0.0 and res["l2_2s"] == 3.0
     assert res["l2_3s"] == 0.0  # masked horizon: no sample, reported as 0 over no counts
     assert res["collision_3s"] == 1.0 and res["collision_1s"] == 0.0
+
+
+def test_open_loop_metrics_report_the_recall_of_every_logged_action():
+    m = OpenLoopMetrics()
+    logits = torch.eye(5)[[1, 1, 1, 4]] * 3.0  # argmax IDLE, IDLE, IDLE, SLOWER
+    m.update({"logits": logits}, torch.tensor([1, 0, 1, 4]))  # logged IDLE, LANE_LEFT, IDLE, SLOWER
+    m.update({"logits": torch.eye(5)[[0]] * 3.0}, torch.tensor([0]))  # a second batch: LANE_LEFT right
+    res = m.compute()
+    assert res["action_recall_idle"] == 1.0 and res["action_recall_slower"] == 1.0
+    assert res["action_recall_lane_left"] == 0.5  # one of two over both batches
+    assert "action_recall_faster" not in res and "action_recall_lane_right" not in res  # never logged
+    assert res["action_accuracy"] == 4 / 5
+
+
+def test_action_class_weights_are_inverse_frequency_and_weight_the_cross_entropy():
+    actions = torch.tensor([1] * 7 + [0] * 1 + [4] * 2)  # N = 10: IDLE 7, LANE_LEFT 1, SLOWER 2, two absent
+    assert action_class_weights(actions, 5, "none") is None
+    w = action_class_weights(actions, 5, "balanced")
+    expected = torch.tensor([10 / (5 * 2), 10 / (5 * 8), 10 / (5 * 1), 10 / (5 * 1), 10 / (5 * 3)])
+    torch.testing.assert_close(w, expected)
+    torch.testing.assert_close(action_class_weights(actions, 5, "balanced", power=0.5), expected.sqrt())
+    assert torch.equal(action_class_weights(actions, 5, "balanced", power=0.0), torch.ones(5))
+    with pytest.raises(ValueError, match=r"loss.action_weighting='inverse'; expected one of \('none', 'balanced'\)"):
+        action_class_weights(actions, 5, "inverse")
+    # the loss's CE is the weighted mean sum_i w_{a_i} CE_i / sum_i w_{a_i}; the plain CE is logged beside it
+    torch.manual_seed(0)
+    logits = torch.randn(10, 5)
+    out = {"logits": logits, "waypoints": torch.zeros(10, 3, 2)}
+    batch = {"action": actions, "future_ego": torch.zeros(10, 3, 2), "future_ego_mask": torch.zeros(10, 3, dtype=torch.bool)}
+    per_sample = torch.nn.functional.cross_entropy(logits, actions, reduction="none")
+    _, parts = bc_loss(out, batch, {"action": 1.0, "waypoint": 0.0, "switch": 0.0, "value": 0.0}, w)
+    torch.testing.assert_close(parts["ce"], (w[actions] * per_sample).sum() / w[actions].sum())
+    torch.testing.assert_close(parts["ce_unweighted"], per_sample.mean())
+    _, plain = bc_loss(out, batch, {"action": 1.0, "waypoint": 0.0, "switch": 0.0, "value": 0.0})
+    torch.testing.assert_close(plain["ce"], per_sample.mean())
+    assert "ce_unweighted" not in plain
 
 
 def test_overfits_a_tiny_dataset(tiny_data, tmp_path):
@@ -147,6 +183,25 @@ def test_resume_equals_uninterrupted(tiny_data, tmp_path, monkeypatch):
     _assert_same_state(full, _weights(tmp_path / "ctrlc" / "checkpoints" / "last.pt"))
 
 
+def test_balanced_action_weighting_trains_on_the_weighted_cross_entropy(tiny_data, tmp_path):
+    common = [f"data.path={tiny_data}", "train.batch_size=32", "train.epochs=1", *TINY]
+    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'plain'}"))
+    bc.train(make_cfg(*common, f"run_dir={tmp_path / 'balanced'}", "loss.action_weighting=balanced"))
+    plain, balanced = _weights(tmp_path / "plain" / "checkpoints" / "last.pt"), _weights(
+        tmp_path / "balanced" / "checkpoints" / "last.pt")
+    assert "action_class_weights" not in plain[2]
+    from envs.dataset import load_dataset
+
+    train_actions = bc_view(load_dataset(tiny_data, val_fraction=0.15, seed=0).train, 0.99)["action"]
+    torch.testing.assert_close(torch.tensor(balanced[2]["action_class_weights"]),
+                               action_class_weights(train_actions, 5, "balanced"))
+    # the same seed, data and batches: only the weights differ, and they change what is learnt
+    assert any(not torch.equal(plain[0][k], balanced[0][k]) for k in plain[0])
+    logs = tmp_path / "balanced" / "logs" / "bc" / "scalars"
+    assert (logs / "val" / "ce_unweighted.csv").is_file() and (logs / "val" / "action_recall_idle.csv").is_file()
+    assert not (tmp_path / "plain" / "logs" / "bc" / "scalars" / "val" / "ce_unweighted.csv").exists()
+
+
 def test_resume_with_wrong_model_kind_is_rejected(tiny_data, tmp_path):
     threads = torch.get_num_threads()
     # (also: a run on its own thread count leaves the caller's as it was)
@@ -179,6 +234,8 @@ def test_missing_dataset_and_mismatched_shapes(tiny_data, tmp_path):
     ("loss.prediction_coeff=-1", r"loss.prediction_coeff=-1: expected a weight >= 0"),
     ("loss.perception_coeff=-0.5", r"loss.perception_coeff=-0.5: expected a weight >= 0"),
     ("model.pa_regularizer=tsallis", r"ModelConfig.pa_regularizer='tsallis'"),
+    ("loss.action_weighting=inverse", r"loss.action_weighting='inverse': expected one of none, balanced"),
+    ("loss.action_weighting_power=-1", r"loss.action_weighting_power=-1: expected a number >= 0"),
 ])
 def test_invalid_config_values_fail_early(override, message, tmp_path):
     # data.path does not exist: the config error must come first

@@ -27,6 +27,7 @@ from tqdm import tqdm
 if __package__ in (None, ""):  # `python trainers/bc.py` from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from expertad.contract import ACTION_NAMES  # noqa: E402
 from expertad.functional import expert_load  # noqa: E402
 from policies import make_actor_critic_from_config, model_of, obs_shapes_of_config, policy_meta  # noqa: E402
 from policies.checkpoint import CheckpointError, get_rng_state, load_checkpoint, save_checkpoint, set_rng_state  # noqa: E402
@@ -41,7 +42,7 @@ from trainers.imitation.dagger import dagger_rollouts, load_part, save_part  # n
 from trainers.imitation.data import epoch_batches, make_bc_data  # noqa: E402
 from trainers.imitation.step import bc_step  # noqa: E402
 from trainers.imitation.validation import validate_open_loop  # noqa: E402
-from trainers.objectives.bc import loss_weights  # noqa: E402
+from trainers.objectives.bc import action_class_weights, loss_weights  # noqa: E402
 
 
 def train(cfg: DictConfig) -> dict:
@@ -71,6 +72,12 @@ def _train(cfg: DictConfig) -> dict:
     optimizer = torch.optim.AdamW(model.parameters(), lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay),
                                   fused=True)  # one kernel for all parameters (trainers/rl/learner.py make_optimizer)
     weights = loss_weights(cfg.loss)
+    # per-class weights of the action CE from the logged data (fixed through DAgger; None = unweighted)
+    class_weights = action_class_weights(train_data.actions(), mcfg.num_actions, str(cfg.loss.action_weighting),
+                                         float(cfg.loss.action_weighting_power))
+    if class_weights is not None:
+        print("[bc] action class weights (" + ", ".join(f"{n} {w:.2f}" for n, w in
+                                                      zip(ACTION_NAMES, class_weights.tolist())) + ")")
     counters = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "dagger_round": 0, "best_val_loss": math.inf,
                 "dagger_checks": 0, "best_check_score": -math.inf}
     dagger_dir = run_dir / "dagger"
@@ -98,6 +105,8 @@ def _train(cfg: DictConfig) -> dict:
                            counters={**counters, "interrupted": interrupted,
                                      "best_val_loss": float(counters["best_val_loss"])})
         meta["dataset"] = {k: manifest.get(k) for k in ("episodes", "transitions", "demonstrator")}
+        if class_weights is not None:
+            meta["action_class_weights"] = class_weights.tolist()
         tensors = {"model": model.state_dict()}
         if training_state:
             tensors.update(optimizer=optimizer.state_dict(), rng=rng_state)
@@ -176,7 +185,8 @@ def _train(cfg: DictConfig) -> dict:
                 with timer.section("data"):
                     batch = train_data[idx]
                 with timer.section("train"):
-                    out, parts = bc_step(actor, model, batch, weights, optimizer, float(cfg.optim.max_grad_norm))
+                    out, parts = bc_step(actor, model, batch, weights, optimizer, float(cfg.optim.max_grad_norm),
+                                         class_weights)
                 counters["step_in_epoch"] += 1
                 counters["global_step"] += 1
                 rng_before_step = get_rng_state()
@@ -193,7 +203,7 @@ def _train(cfg: DictConfig) -> dict:
             bar.close()
 
             with timer.section("validation"):
-                val_metrics = validate_open_loop(actor, val, max(256, int(cfg.train.batch_size)), weights)
+                val_metrics = validate_open_loop(actor, val, max(256, int(cfg.train.batch_size)), weights, class_weights)
             counters["epoch"] = epoch + 1
             counters["step_in_epoch"] = 0
             # with closed-loop checks, best.pt follows them once the first one has run
@@ -232,7 +242,7 @@ def _train(cfg: DictConfig) -> dict:
     finally:
         close_logger(logger)
     if total_epochs == 0 or not val_metrics:  # nothing left to train: report the current model
-        val_metrics = validate_open_loop(actor, val, max(256, int(cfg.train.batch_size)), weights)
+        val_metrics = validate_open_loop(actor, val, max(256, int(cfg.train.batch_size)), weights, class_weights)
         if not (ckpt_dir / "last.pt").exists():
             save("last.pt", get_rng_state())
     return {**val_metrics, "interrupted": False}

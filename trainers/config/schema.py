@@ -98,6 +98,8 @@ class BCLossConfig:
     perception_coeff: float = 0.1  # alpha_1 * L_perc (BCE of perc_bev on the current occupancy / drivable share)
     prediction_coeff: float = 0.2  # alpha_2 * L_pred (masked L2 [m] of pred_agents on future_agents)
     gamma: float = 0.99  # discount of the returns-to-go
+    action_weighting: str = "none"  # none | balanced: per-class weights of the action CE (trainers/objectives/bc.py)
+    action_weighting_power: float = 1.0  # p of w_c = (N / (C (n_c + 1)))^p; 1 = balanced, 0 = unweighted
 
 
 @dataclass

@@ -19,6 +19,7 @@ from envs.scenarios import get_scenario
 from policies.models import model_config
 from trainers.config.renames import renamed_key_problems
 from trainers.config.schema import COLLECTOR_BACKENDS, LOGGER_BACKENDS
+from trainers.objectives.bc import ACTION_WEIGHTINGS
 from trainers.rl.envs import env_overrides
 
 __all__ = ["ConfigError", "validate_config"]
@@ -160,6 +161,8 @@ def _bc(c: _Checker) -> None:
                  "prediction_coeff"):
         c.need(f"loss.{name}", ((lambda v: is_num(v) and v >= 0), "a weight >= 0"))
     c.need("loss.gamma", ((lambda v: is_num(v) and 0 <= v <= 1), "a discount in [0, 1]"))
+    c.need("loss.action_weighting", ((lambda v: v in ACTION_WEIGHTINGS), f"one of {', '.join(ACTION_WEIGHTINGS)}"))
+    c.need("loss.action_weighting_power", num_at_least(0))
     c.need("data.val_fraction", ((lambda v: is_num(v) and 0 < v < 1), "a share in (0, 1)"))
     rounds = c.need("dagger.rounds", int_at_least(0))
     if rounds:

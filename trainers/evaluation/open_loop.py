@@ -20,6 +20,7 @@ from collections.abc import Mapping
 
 import torch
 
+from expertad.contract import ACTION_NAMES
 from expertad.functional import expert_load
 
 __all__ = [
@@ -120,7 +121,9 @@ def action_correct(logits: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
 class OpenLoopMetrics:
     """Accumulates the open-loop metrics over batches; `compute()` -> flat dict of floats.
 
-    Keys: l2_1s, l2_2s, l2_3s, l2_mean, collision_1s.., action_accuracy, and with routing outputs
+    Keys: l2_1s, l2_2s, l2_3s, l2_mean, collision_1s.., action_accuracy, action_recall_<action> (share
+    of the logged decisions of that meta-action the argmax gets right, for every action logged at
+    least once: ACTION_NAMES, lower case), and with routing outputs
     expert_load_<i> (expertad.functional.expert_load: each expert's share of all routing
     assignments, summing to 1), routing_entropy, dead_experts.
     """
@@ -133,6 +136,8 @@ class OpenLoopMetrics:
         self.coll_count = 0
         self.correct = 0
         self.count = 0
+        self.class_correct: torch.Tensor | None = None  # [A] right argmax per logged action
+        self.class_count: torch.Tensor | None = None  # [A] logged decisions per action
         self.load_sum: torch.Tensor | None = None
         self.entropy_sum = 0.0
 
@@ -150,8 +155,15 @@ class OpenLoopMetrics:
         """out: model outputs (logits [B,5], waypoints [B,H,2], routing keys optional)."""
         logits = out["logits"]
         b = logits.shape[0]
-        self.correct += int(action_correct(logits, action).sum())
+        right = action_correct(logits, action)
+        self.correct += int(right.sum())
         self.count += b
+        logged = action.reshape(-1).long()
+        n_act = logits.shape[-1]
+        count = torch.bincount(logged, minlength=n_act)
+        correct = torch.bincount(logged[right.reshape(-1)], minlength=n_act)
+        self.class_count = count if self.class_count is None else self.class_count + count
+        self.class_correct = correct if self.class_correct is None else self.class_correct + correct
         if future_ego is not None:
             err, valid = l2_errors(out["waypoints"].double(), future_ego.double(), future_ego_valid)
             self.l2_sum += err.sum(0)
@@ -170,6 +182,10 @@ class OpenLoopMetrics:
         res: dict[str, float] = {}
         if self.count:
             res["action_accuracy"] = self.correct / self.count
+            for a, (right, n) in enumerate(zip(self.class_correct.tolist(), self.class_count.tolist())):
+                if n:
+                    name = ACTION_NAMES[a].lower() if a < len(ACTION_NAMES) else str(a)
+                    res[f"action_recall_{name}"] = right / n
         if self.l2_count.sum() > 0:
             l2 = self.l2_sum / self.l2_count.clamp_min(1)
             for i, h in enumerate(self.horizons):

@@ -32,6 +32,10 @@ class BCData:
     def __len__(self) -> int:
         return sum(p.batch_size[0] for p in self.parts)
 
+    def actions(self) -> torch.Tensor:
+        """Every part's logged actions, in index order [N]."""
+        return torch.cat([p["action"].reshape(-1) for p in self.parts]) if self.parts else torch.zeros(0, dtype=torch.long)
+
     def __getitem__(self, index: torch.Tensor) -> TensorDict:
         if len(self.parts) == 1:
             return self.parts[0][index]

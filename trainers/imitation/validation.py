@@ -16,8 +16,10 @@ __all__ = ["validate_open_loop"]
 
 
 @torch.no_grad()
-def validate_open_loop(actor, val: TensorDictBase, batch_size: int, weights: Mapping[str, float]) -> dict[str, float]:
-    """Validation loss and open-loop metrics on the held-out episodes (eval mode: no router noise).
+def validate_open_loop(actor, val: TensorDictBase, batch_size: int, weights: Mapping[str, float],
+                       class_weights: torch.Tensor | None = None) -> dict[str, float]:
+    """Validation loss (with the training's action class weights) and open-loop metrics on the
+    held-out episodes (eval mode: no router noise).
 
     With a prediction head also ``pred_ade`` (mean error [m] over every valid agent and horizon) and
     ``pred_fde`` (at the last horizon, over the agents whose future exists there); with a perception
@@ -31,7 +33,7 @@ def validate_open_loop(actor, val: TensorDictBase, batch_size: int, weights: Map
     for start in range(0, val.batch_size[0], batch_size):
         batch = val[start : start + batch_size]
         out = actor[0](batch.copy())  # the model outputs (shallow copy: see step.py); no action sampling needed
-        _, parts = bc_loss(out, batch, weights)
+        _, parts = bc_loss(out, batch, weights, class_weights)
         b = batch.batch_size[0]
         for k, v in parts.items():
             sums[k] = sums.get(k, 0.0) + float(v) * b

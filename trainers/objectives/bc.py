@@ -9,6 +9,14 @@ with α3 folded into w_a / w_w; L_pred = masked L2 of ``pred_agents`` on ``futur
 drivable share per BEV token (loss.perception_coeff = α1, expertad.heads.perception_targets);
 L_switch = N Σ_i f_i P_i, expertad.functional.switch_loss (loss.switch_coeff = α4). The value term
 is an optional critic warm start for PPO.)
+
+The action cross-entropy may weight the classes (`loss.action_weighting=balanced`): a demonstrator
+changes lanes rarely (LANE_LEFT is 5.8 % of the decisions in the all-scenario teacher data, 2.4 %
+on highway), and an unweighted CE fits those decisions worst. Class c gets w_c = (N / (C (n_c + 1)))^p
+(n_c its count among the N logged training actions, C = 5 classes; p = `loss.action_weighting_power`,
+1 = the "balanced" weights of King and Zeng 2001 / scikit-learn, the + 1 keeps an absent class
+finite), and the CE is the w-weighted mean, CE_w = Σ_i w_{a_i} CE_i / Σ_i w_{a_i} (PyTorch's
+`cross_entropy(weight=...)`). The weights come from the logged data and stay fixed through DAgger.
 """
 
 from __future__ import annotations
@@ -23,8 +31,8 @@ from expertad.contract import OBS_KEYS
 from expertad.functional import switch_loss
 from expertad.heads import perception_targets
 
-__all__ = ["TARGET_KEYS", "BC_KEYS", "LOSS_TERMS", "returns_to_go", "bc_view", "bc_loss", "loss_weights",
-           "prediction_errors", "perception_loss"]
+__all__ = ["TARGET_KEYS", "BC_KEYS", "LOSS_TERMS", "ACTION_WEIGHTINGS", "returns_to_go", "bc_view", "bc_loss",
+           "loss_weights", "action_class_weights", "prediction_errors", "perception_loss"]
 
 # every weight of the objective, read from the `loss` config as `<name>_coeff`
 LOSS_TERMS = ("action", "waypoint", "switch", "value", "perception", "prediction")
@@ -32,11 +40,29 @@ LOSS_TERMS = ("action", "waypoint", "switch", "value", "perception", "prediction
 TARGET_KEYS = ("action", "future_ego", "future_ego_mask", "future_agents", "future_agents_mask", "return_to_go",
                "episode")
 BC_KEYS = tuple(OBS_KEYS) + TARGET_KEYS
+ACTION_WEIGHTINGS = ("none", "balanced")  # loss.action_weighting
 
 
 def loss_weights(loss_cfg) -> dict[str, float]:
     """{name: weight} for LOSS_TERMS from the `loss` config (`*_coeff` keys)."""
     return {name: float(loss_cfg[f"{name}_coeff"]) for name in LOSS_TERMS}
+
+
+def action_class_weights(actions: torch.Tensor, num_actions: int, mode: str = "none",
+                         power: float = 1.0) -> torch.Tensor | None:
+    """Per-class weights [num_actions] of the action CE (module docstring), None for `mode="none"`.
+
+    actions: the logged training actions [N] (class indices)."""
+    if mode not in ACTION_WEIGHTINGS:
+        raise ValueError(f"loss.action_weighting={mode!r}; expected one of {ACTION_WEIGHTINGS}")
+    if mode == "none":
+        return None
+    if not power >= 0:
+        raise ValueError(f"loss.action_weighting_power={power}; expected a number >= 0")
+    actions = actions.reshape(-1).long()
+    counts = torch.bincount(actions, minlength=num_actions).double()  # [C]
+    weights = (actions.numel() / (num_actions * (counts + 1.0))).pow(float(power))
+    return weights.float()
 
 
 def prediction_errors(pred_agents: torch.Tensor, future_agents: torch.Tensor, mask: torch.Tensor):
@@ -96,19 +122,25 @@ def bc_view(td: TensorDictBase, gamma: float, *, action_key: str = "action") -> 
     return out
 
 
-def bc_loss(out: TensorDictBase, batch: TensorDictBase, weights: Mapping[str, float]) -> tuple[torch.Tensor, dict]:
+def bc_loss(out: TensorDictBase, batch: TensorDictBase, weights: Mapping[str, float],
+            class_weights: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """The BC loss of the module docstring; returns (total, parts) with parts detached for logging.
+
+    `class_weights` [A] (action_class_weights) weight the action CE per logged class; the part `ce`
+    is then the weighted CE the loss uses and `ce_unweighted` the plain one.
 
     The waypoint term is the mean Euclidean distance [m] over the (sample, horizon) pairs whose logged
     future exists (`future_ego_mask`); the prediction term the same over the (sample, agent, horizon)
     triples of `future_agents_mask`. The switch loss is used when the model writes routing outputs.
     """
-    ce = F.cross_entropy(out["logits"], batch["action"])
+    ce = F.cross_entropy(out["logits"], batch["action"], weight=class_weights)
     dist = ((out["waypoints"] - batch["future_ego"]).pow(2).sum(-1) + 1e-6).sqrt()  # [B, H]
     mask = batch["future_ego_mask"].to(dist.dtype)
     l2 = (dist * mask).sum() / mask.sum().clamp_min(1.0)
     total = weights["action"] * ce + weights["waypoint"] * l2
     parts = {"ce": ce.detach(), "l2": l2.detach()}
+    if class_weights is not None:
+        parts["ce_unweighted"] = F.cross_entropy(out["logits"].detach(), batch["action"])
     if "pred_agents" in out.keys():
         dist, valid = prediction_errors(out["pred_agents"], batch["future_agents"], batch["future_agents_mask"])
         pred = (dist * valid).sum() / valid.sum().clamp_min(1.0)  # L_pred [m]
