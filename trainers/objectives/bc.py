@@ -17,6 +17,8 @@ on highway), and an unweighted CE fits those decisions worst. Class c gets w_c =
 1 = the "balanced" weights of King and Zeng 2001 / scikit-learn, the + 1 keeps an absent class
 finite), and the CE is the w-weighted mean, CE_w = Σ_i w_{a_i} CE_i / Σ_i w_{a_i} (PyTorch's
 `cross_entropy(weight=...)`). The weights come from the logged data and stay fixed through DAgger.
+Measured on the all-scenario recipe: it doubles the share of lane changes copied and leaves the
+closed-loop collision rate where it was (results/bc_action_weighting/), so it is off by default.
 """
 
 from __future__ import annotations
