@@ -4,8 +4,8 @@
 #   python trainers/bc.py recipe=bc_all_scenarios_teacher run_dir=runs/all8t/expert-ads            # Expert-ADS
 #   python trainers/bc.py recipe=bc_all_scenarios_teacher model=dense run_dir=runs/all8t/dense-ads # DenseADS
 # Then part 2: python trainers/ppo_finetune.py recipe=ppo_all_scenarios init=RUN_DIR/checkpoints/best.pt ...
-# More data helps (results/bc_more_data): a second set, expertad-collect ... --seed 2000 --out
-# data/all8_teacher_g100_s2000 (the data.default below otherwise), then
+# More data helps (results/bc_more_data): collect a second set with the data.default settings below but
+# --seed 2000 --out data/all8_teacher_g100_s2000 (expertad-collect), then train on
 # "data.path=[data/all8_teacher_g100,data/all8_teacher_g100_s2000]": 44-50 % collisions after DAgger, against 54-64 %.
 data:
   path: null              # the dataset below, collected by the first run that needs it, then reused
