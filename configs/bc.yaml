@@ -17,6 +17,8 @@ data:
   path: null            # TED dataset folder (expertad-collect --out) or a list of them; null -> the default demo set
   val_fraction: 0.15    # share of episodes held out for validation
   verify_checksums: true
+  drop_stale_scenarios: false  # a dataset with episodes of a scenario defined otherwise now: refuse it (false)
+                               # or leave those episodes out (true); envs.collect.stale_scenarios
   default:              # collected once when data.path is null, then reused
     out: data/default_demo
     scenarios: [highway, merge]

@@ -22,6 +22,7 @@ at `--ray-address`; docs/scale-out.md), with the same dataset.
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import sys
 import threading
@@ -192,6 +193,22 @@ def episodes_per_scenario(scenarios: list[str], episodes: int, per_group: bool =
     return {name: counts[name] for name in scenarios}
 
 
+def scenario_entry(name: str) -> dict[str, Any]:
+    """What a dataset's manifest records of a scenario: its highway-env id and config (JSON types)."""
+    sc = get_scenario(name)
+    return json.loads(json.dumps({"env_id": sc.env_id, "config": sc.full_config()}))
+
+
+def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
+    """Scenarios of a dataset whose episodes were collected under another definition (env id or
+    config) than the registry's now, e.g. emergency-brake before its set speeds were fixed."""
+    stale = []
+    for name, entry in (manifest.get("scenarios") or {}).items():
+        if name not in SCENARIOS or json.loads(json.dumps(entry)) != scenario_entry(name):
+            stale.append(name)
+    return sorted(stale)
+
+
 def collect(
     scenarios: list[str], episodes: int, seed: int, out: str, *, workers: int = 1, demonstrator: str = "teacher",
     force: bool = False, progress: bool = True, per_group: bool = False, backend: str = "local",
@@ -221,8 +238,7 @@ def collect(
     eps = [td for _, _, td in results]
     stats_by = {name: [i for i, (n, _, _) in enumerate(results) if n == name] for name in scenarios}
     manifest = {
-        "scenarios": {name: {"env_id": get_scenario(name).env_id, "config": get_scenario(name).full_config()}
-                      for name in scenarios},
+        "scenarios": {name: scenario_entry(name) for name in scenarios},
         "seeds": {name: [s for n, s, _ in results if n == name] for name in scenarios},
         "episode_index": [{"episode": i, "scenario": n, "seed": s} for i, (n, s, _) in enumerate(results)],
         "demonstrator": demonstrator,

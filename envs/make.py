@@ -88,6 +88,27 @@ def _expected_type(value: Any, default: Any) -> str | None:
     return None
 
 
+def check_target_speeds(speeds: Any, scenario_name: str) -> None:
+    """InputError unless `speeds` are increasing set speeds [m/s] with equal steps.
+
+    highway-env's FASTER / SLOWER start from `MDPVehicle.speed_to_index(speed)`, which assumes evenly
+    spaced set speeds ("Assumes a uniform list of target speeds", highway_env/vehicle/controller.py).
+    With uneven ones the meta-actions silently do something else: with [0, 10, 20, 25, 30] the index
+    of 20 m/s rounds to that of 25, so SLOWER from 20 m/s keeps 20 (the ego can never brake below it)
+    and FASTER jumps to 30.
+    """
+    try:
+        values = [float(v) for v in speeds]
+    except (TypeError, ValueError):
+        raise InputError(f"target_speeds={speeds!r} (scenario {scenario_name!r}): expected a list of numbers [m/s]") from None
+    steps = [b - a for a, b in zip(values, values[1:])]
+    if not steps or min(steps) <= 0 or max(steps) - min(steps) > 1e-6 * max(1.0, max(steps)):
+        raise InputError(
+            f"target_speeds={values!r} (scenario {scenario_name!r}): expected at least two increasing set speeds "
+            f"with equal steps, e.g. [0, 7.5, 15, 22.5, 30]; highway-env maps a speed to its set-speed index "
+            f"as if they were evenly spaced, so with uneven steps FASTER / SLOWER pick the wrong set speed")
+
+
 def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The highway-env config of `scenario` with `overrides` applied.
 
@@ -119,6 +140,8 @@ def scenario_config(scenario: Scenario, overrides: dict[str, Any] | None = None)
     action = config.get("action", {})
     if action.get("type") != "DiscreteMetaAction" or not action.get("lateral", True) or not action.get("longitudinal", True):
         raise InputError(f"action config must stay a lateral+longitudinal DiscreteMetaAction, got {action!r}")
+    if "target_speeds" in action:
+        check_target_speeds(action["target_speeds"], scenario.name)
     config["observation"] = dict(_CHEAP_OBSERVATION)
     return config
 

@@ -223,6 +223,34 @@ def test_missing_dataset_and_mismatched_shapes(tiny_data, tmp_path):
         bc.train(make_cfg(f"data.path={tiny_data}", f"run_dir={tmp_path}", "+model.num_agents=4", *TINY))
 
 
+def test_stale_scenarios_are_refused_or_left_out(tiny_data, tmp_path):
+    """A dataset whose merge episodes were collected under another merge config than the registry's
+    now: refused by default (naming the path and scenario), left out with data.drop_stale_scenarios."""
+    import json
+    import shutil
+
+    from policies.models import model_config, obs_shapes_of_config
+    from trainers.imitation.data import make_bc_data
+
+    stale = tmp_path / "stale"
+    shutil.copytree(tiny_data, stale)
+    manifest = json.loads((stale / "manifest.json").read_text())
+    manifest["scenarios"]["merge"]["config"]["duration"] = 99  # not merge's duration now
+    (stale / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match=r"stale: merge\).*drop_stale_scenarios=true"):
+        bc.train(make_cfg(f"data.path={stale}", f"run_dir={tmp_path / 'run'}", *TINY))
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+    cfg = make_cfg(f"data.path={stale}", f"run_dir={tmp_path / 'run'}", "data.drop_stale_scenarios=true", *TINY)
+    train, val, _ = make_bc_data(cfg, obs_shapes_of_config(model_config(cfg.model)))
+    merge_eps = {e["episode"] for e in manifest["episode_index"] if e["scenario"] == "merge"}
+    kept = set(train[torch.arange(len(train))]["episode"].tolist()) | set(val["episode"].tolist())
+    assert kept and not kept & merge_eps  # the highway episodes stay, no merge one
+    full, full_val, _ = make_bc_data(make_cfg(f"data.path={tiny_data}", *TINY),
+                                     obs_shapes_of_config(model_config(cfg.model)))
+    assert len(train) + val.batch_size[0] < len(full) + full_val.batch_size[0]
+
+
 @pytest.mark.parametrize("override, message", [
     ("optim.lr=0", r"optim.lr=0: expected a number > 0"),
     ("optim.lr=-1e-3", r"optim.lr=-0.001: expected a number > 0"),

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 from highway_env.vehicle.kinematics import Vehicle
-from torchrl.envs.utils import check_env_specs
+from torchrl.envs.utils import check_env_specs, step_mdp
 
 from envs import SCENARIOS, get_scenario, make_env
 from envs.demonstrator_policy import DemonstratorPolicy
@@ -236,6 +236,37 @@ def test_unknown_override_key_lists_valid_keys():
     with pytest.raises(InputError) as err:
         make_env("highway", overrides={"lane_count": 4})
     assert "lane_count" in str(err.value) and "lanes_count" in str(err.value) and "vehicles_density" in str(err.value)
+
+
+@pytest.mark.parametrize("speeds", [[0, 10, 20, 25, 30], [20, 20, 30], [30, 25, 20], [5], "fast"])
+def test_uneven_or_bad_set_speeds_are_refused(speeds):
+    # highway-env maps a speed to a set-speed index as if the set speeds were evenly spaced
+    with pytest.raises(InputError, match=r"target_speeds=.*\(scenario 'highway'\): expected"):
+        make_env("highway", overrides={"action": {"target_speeds": speeds}})
+
+
+def test_every_registered_scenario_has_even_set_speeds():
+    from envs.make import check_target_speeds
+
+    for name, scenario in SCENARIOS.items():
+        speeds = scenario.config["action"].get("target_speeds")
+        if speeds is not None:
+            check_target_speeds(speeds, name)
+
+
+def test_slower_and_faster_step_through_every_set_speed():
+    """emergency-brake: from its start SLOWER brakes one set speed at a time down to 0 m/s, then FASTER
+    climbs one at a time (with the uneven [0, 10, 20, 25, 30] of before, SLOWER at 20 m/s kept 20)."""
+    env = make_env("emergency-brake", seed=5, overrides={"vehicles_count": 1})
+    td = env.reset()
+    ego = road_env(env).vehicle
+    speeds = [float(v) for v in ego.target_speeds]
+    seen = []
+    for action in [Action.SLOWER] * 4 + [Action.FASTER] * 4:
+        td["action"] = torch.tensor(int(action))
+        td = step_mdp(env.step(td))
+        seen.append(float(ego.target_speed))
+    assert seen == [15.0, 7.5, 0.0, 0.0, 7.5, 15.0, 22.5, 30.0] and speeds == [0.0, 7.5, 15.0, 22.5, 30.0]
 
 
 def test_overrides_reach_highway_env():

@@ -73,6 +73,9 @@ class BCDataConfig:
     path: Any = None  # TED dataset folder (expertad-collect --out), a list of them, or null: the default
     val_fraction: float = 0.15  # share of episodes held out for validation
     verify_checksums: bool = True
+    # episodes of scenarios whose definition changed since the dataset was collected: false = refuse the
+    # dataset (the error names them), true = leave those episodes out (envs.collect.stale_scenarios)
+    drop_stale_scenarios: bool = False
     default: BCDefaultDataConfig = field(default_factory=BCDefaultDataConfig)
 
 

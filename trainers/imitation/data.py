@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from envs.collect import collect
+from envs.collect import collect, stale_scenarios
 from envs.dataset import DatasetError, load_dataset, read_manifest
 from trainers.objectives.bc import BC_KEYS, TARGET_KEYS, bc_view
 
@@ -83,6 +84,12 @@ def make_bc_data(cfg, obs_shapes: Mapping) -> tuple[BCData, TensorDict, dict[str
     """
     paths = _data_paths(cfg)
     manifests = [read_manifest(p) for p in paths]  # fast checks (folder, manifest, schema) before hashing
+    drop_stale = bool(cfg.data.get("drop_stale_scenarios", False))
+    stale = {str(p): stale_scenarios(m) for p, m in zip(paths, manifests)}
+    if any(stale.values()) and not drop_stale:
+        listed = "; ".join(f"{p}: {', '.join(names)}" for p, names in stale.items() if names)
+        raise DatasetError(f"dataset episodes of scenarios defined otherwise now ({listed}): re-collect them "
+                           f"(expertad-collect), or set data.drop_stale_scenarios=true to train without them")
     gamma = float(cfg.loss.gamma)
     train, vals = BCData(), []
     for path in paths:
@@ -91,6 +98,13 @@ def make_bc_data(cfg, obs_shapes: Mapping) -> tuple[BCData, TensorDict, dict[str
         for key in TARGET_KEYS:
             if key != "return_to_go" and key not in loaded.train.keys(True):
                 raise DatasetError(f"{path}: field {key!r} (BC target) is missing from the dataset")
+        if stale[str(path)]:
+            loaded = _without_scenarios(loaded, stale[str(path)])
+            print(f"[bc] {path}: left out the episodes of {', '.join(stale[str(path)])} (defined otherwise now; "
+                  f"data.drop_stale_scenarios=true): {loaded.train.batch_size[0] + loaded.val.batch_size[0]} "
+                  f"transitions kept")
+            if loaded.train.batch_size[0] == 0:
+                raise DatasetError(f"{path}: no training episodes left once the stale scenarios are dropped")
         if loaded.val.batch_size[0] == 0:
             raise DatasetError(f"{path}: no validation episodes (the dataset holds {loaded.manifest['episodes']} "
                                f"episode(s))")
@@ -104,6 +118,20 @@ def make_bc_data(cfg, obs_shapes: Mapping) -> tuple[BCData, TensorDict, dict[str
         "paths": [str(p) for p in paths],
     }
     return train, torch.cat(vals) if len(vals) > 1 else vals[0], manifest
+
+
+def _without_scenarios(loaded, names: list[str]):
+    """`loaded` (envs.dataset.LoadedDataset) without the transitions of episodes of scenarios `names`."""
+    index = loaded.manifest.get("episode_index") or []
+    dropped = torch.tensor(sorted(e["episode"] for e in index if e["scenario"] in set(names)), dtype=torch.long)
+
+    def keep(td):
+        return td[~torch.isin(td["episode"], dropped)]
+
+    gone = set(dropped.tolist())
+    return dataclasses.replace(loaded, train=keep(loaded.train), val=keep(loaded.val),
+                               train_episodes=[e for e in loaded.train_episodes if e not in gone],
+                               val_episodes=[e for e in loaded.val_episodes if e not in gone])
 
 
 def epoch_batches(n: int, batch_size: int, seed: int, epoch: int) -> list[torch.Tensor]:
