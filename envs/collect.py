@@ -35,6 +35,7 @@ from tqdm import tqdm
 
 from envs.dataset import prepare_out, write_dataset
 from envs.demonstrator import DEMONSTRATOR_KINDS, driver_kind
+from envs.demonstrator.params import PARAMS_BEFORE_RECORDING, driver_params
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.exits import run_interruptible
 from envs.make import make_env
@@ -201,10 +202,18 @@ def scenario_entry(name: str) -> dict[str, Any]:
 
 def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
     """Scenarios of a dataset whose episodes were collected under another definition (env id or
-    config) than the registry's now, e.g. emergency-brake before its set speeds were fixed."""
+    config) than the registry's now, e.g. emergency-brake before its set speeds were fixed, or
+    labelled by a rule driver with other parameters (`driver_params`; a manifest written before it
+    recorded them is read as `PARAMS_BEFORE_RECORDING` over today's parameters)."""
+    recorded = manifest.get("driver_params")
     stale = []
     for name, entry in (manifest.get("scenarios") or {}).items():
         if name not in SCENARIOS or json.loads(json.dumps(entry)) != scenario_entry(name):
+            stale.append(name)
+            continue
+        now = json.loads(json.dumps(driver_params(name)))
+        then = recorded.get(name) if recorded is not None else {**now, **PARAMS_BEFORE_RECORDING}
+        if then != now:
             stale.append(name)
     return sorted(stale)
 
@@ -243,6 +252,7 @@ def collect(
         "episode_index": [{"episode": i, "scenario": n, "seed": s} for i, (n, s, _) in enumerate(results)],
         "demonstrator": demonstrator,
         "demonstrator_per_scenario": {name: driver_kind(name, demonstrator) for name in scenarios},
+        "driver_params": {name: driver_params(name) for name in scenarios},
         "recipe": {"episodes": episodes, "per_group": per_group, "episodes_per_scenario": counts,
                    "first_seed": seed},
         "future_targets": "future_ego/future_agents at t+1,t+2,t+3 s in the ego frame at t; past the episode "

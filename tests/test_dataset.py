@@ -257,3 +257,25 @@ def test_per_group_balances_skill_groups():
     assert episodes_per_scenario(["highway", "merge"], 3) == {"highway": 3, "merge": 3}
     with pytest.raises(InputError, match="no episode for two-way"):
         episodes_per_scenario(["highway", "highway-dense", "two-way"], 2, per_group=True)
+
+
+def test_stale_scenarios_compare_config_and_driver_parameters():
+    """A manifest entry is stale when the scenario's config or the rule driver's parameters differ
+    from today's; a manifest without recorded parameters reads as PARAMS_BEFORE_RECORDING."""
+    import copy
+
+    from envs.collect import scenario_entry, stale_scenarios
+    from envs.demonstrator.params import SCENARIO_PARAMS, driver_params
+
+    names = ["highway", "roundabout"]
+    fresh = {"scenarios": {n: scenario_entry(n) for n in names}, "driver_params": {n: driver_params(n) for n in names}}
+    assert stale_scenarios(fresh) == []
+    other_config = copy.deepcopy(fresh)
+    other_config["scenarios"]["roundabout"]["config"]["duration"] = 99
+    assert stale_scenarios(other_config) == ["roundabout"]
+    other_params = copy.deepcopy(fresh)
+    other_params["driver_params"]["highway"]["horizon"] = 9.0
+    assert stale_scenarios(other_params) == ["highway"]
+    unrecorded = {"scenarios": fresh["scenarios"]}  # written before the manifests recorded the parameters
+    expected = sorted(n for n in names if SCENARIO_PARAMS[n].speed_choice != "threshold")
+    assert expected == ["highway"] and stale_scenarios(unrecorded) == expected

@@ -98,3 +98,30 @@ def test_emergency_brake_survives_a_lead_that_stops(seed):
         rollout = env.rollout(steps, DemonstratorPolicy(), break_when_any_done=True)
     assert wrapper.event.fired and wrapper.event.braking_vehicle.speed == 0.0
     assert not rollout["next", "crashed"].any(), f"crashed on seed {seed}"
+
+
+@pytest.mark.parametrize("choice, first", [("threshold", 3), ("sustainable", 1)])  # FASTER, IDLE
+def test_faster_only_where_the_next_set_speed_is_sustainable(choice, first):
+    """One lane, the ego at 25 m/s with a leader at 27 m/s 70 m ahead: IDM toward 30 m/s accelerates
+    (+0.5 m/s2, so "threshold" asks FASTER), but at 30 m/s it would brake (-2.7 m/s2), so "sustainable"
+    holds 25 m/s instead of cycling FASTER, SLOWER behind the leader."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from envs.demonstrator import DriverParams, RuleDemonstrator
+
+    env = make_raw_env("highway", overrides={"lanes_count": 1, "vehicles_count": 1})
+    env.reset(seed=0)
+    u = env.unwrapped
+    ego = u.vehicle
+    u.road.vehicles = [ego]
+    ego.speed, ego.speed_index = 25.0, 1  # set speeds [20, 25, 30]
+    ego.target_speed = 25.0
+    lane = u.road.network.get_lane(ego.lane_index)
+    s = lane.local_coordinates(ego.position)[0] + 70.0 + ego.LENGTH
+    lead = IDMVehicle(u.road, lane.position(s, 0.0), heading=lane.heading_at(s), speed=27.0, target_speed=27.0)
+    u.road.vehicles.append(lead)
+    demo = RuleDemonstrator("highway", params=DriverParams(speed_choice=choice))
+    assert demo._proposals(u, list(u.action_type.get_available_actions()))[0] == first
+    env.close()
+    with pytest.raises(ValueError, match="speed_choice='smooth': expected one of threshold, sustainable"):
+        DriverParams(speed_choice="smooth")

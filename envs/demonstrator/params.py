@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any
+
+
+SPEED_CHOICES = ("threshold", "sustainable")  # DriverParams.speed_choice
 
 
 @dataclass(frozen=True)
@@ -36,15 +40,24 @@ class DriverParams:
     forced_margin: float = 0.5  # [s] two-way: the same when staying behind is impossible
     harbour_wait: float = 6.0  # [s] two-way: time a gap between passed vehicles must let us wait in it
     commit_horizon: float = 2.0  # [s] two-way: while overtaking, oncoming traffic is checked this far only
+    # "threshold": FASTER whenever IDM toward the top set speed accelerates by > faster_threshold.
+    # "sustainable": and only if IDM would still accelerate (>= 0) at the next set speed with the gap
+    # to the leader as it is now (RuleDriver._faster_sustainable): no FASTER-SLOWER-FASTER cycling
+    # behind a leader whose speed lies between two set speeds.
+    speed_choice: str = "threshold"
+
+    def __post_init__(self) -> None:
+        if self.speed_choice not in SPEED_CHOICES:
+            raise ValueError(f"DriverParams.speed_choice={self.speed_choice!r}: expected one of {', '.join(SPEED_CHOICES)}")
 
 
 SCENARIO_PARAMS: dict[str, DriverParams] = {
-    "highway": DriverParams(),
+    "highway": DriverParams(speed_choice="sustainable"),
     "highway-dense": DriverParams(),
-    "emergency-brake": DriverParams(),
-    "merge": DriverParams(),
+    "emergency-brake": DriverParams(speed_choice="sustainable"),
+    "merge": DriverParams(speed_choice="sustainable"),
     "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0, max_braking_imposed=5.0),
-    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5, margin_lat0=0.6),
+    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5, margin_lat0=0.6, speed_choice="sustainable"),
     "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5,
                                sibling_lanes=True),
     "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
@@ -75,3 +88,14 @@ def teacher_kind(scenario_name: str) -> str:
 def driver_kind(scenario_name: str, kind: str) -> str:
     """The driver that demonstrator `kind` means in `scenario_name`: "teacher" resolved, any other kind as given."""
     return teacher_kind(scenario_name) if kind == "teacher" else kind
+
+
+def driver_params(scenario_name: str) -> dict[str, Any]:
+    """The rule driver's parameters in `scenario_name` as a dict (what a dataset's manifest records:
+    every demonstrator kind starts from the rule driver)."""
+    return asdict(SCENARIO_PARAMS.get(scenario_name, DriverParams()))
+
+
+#: What differs from `driver_params` for datasets written before manifests recorded the parameters
+#: (2026-12-20): `speed_choice` did not exist, every scenario drove as "threshold" does.
+PARAMS_BEFORE_RECORDING: dict[str, Any] = {"speed_choice": "threshold"}

@@ -123,7 +123,7 @@ class RuleDemonstrator:
                 longitudinal = [Action.FASTER, Action.IDLE, Action.SLOWER]
             else:
                 longitudinal = [Action.IDLE, Action.SLOWER, Action.FASTER]
-        elif acc_here > p.faster_threshold:
+        elif acc_here > p.faster_threshold and self._faster_sustainable(env, ego, lane_idx, front_here):
             longitudinal = [Action.FASTER, Action.IDLE, Action.SLOWER]
         elif acc_here < p.slower_threshold:
             longitudinal = [Action.SLOWER, Action.IDLE, Action.FASTER]
@@ -146,6 +146,19 @@ class RuleDemonstrator:
             if a in avail and a not in seen:
                 seen.append(a)
         return seen
+
+    def _faster_sustainable(self, env: Any, ego: Any, lane_index: Any, front: Any | None) -> bool:
+        """speed_choice "sustainable": would IDM still accelerate (>= 0) at the next set speed, with the
+        leader's gap and speed as they are now? With "threshold" (always True) the driver cycles
+        FASTER, SLOWER, FASTER behind a leader between two set speeds: 20-27 % of consecutive
+        decisions of the teacher data in highway, highway-dense, merge and intersection were such
+        reversals, which a student observing one frame a second cannot time."""
+        if self.params.speed_choice == "threshold" or front is None:
+            return True
+        speeds = ego.target_speeds
+        higher = float(speeds[min(int(ego.speed_index) + 1, len(speeds) - 1)])
+        gap = self._gap(env.road, ego, front, lane_index)
+        return self._idm(higher, float(speeds[-1]), front, gap) >= 0.0
 
     def _overtake_feasible(self, env: Any, forced: bool = False) -> bool:
         """Two-way: can we pass the vehicles ahead and be back in our lane before oncoming traffic arrives?

@@ -88,7 +88,7 @@ def make_bc_data(cfg, obs_shapes: Mapping) -> tuple[BCData, TensorDict, dict[str
     stale = {str(p): stale_scenarios(m) for p, m in zip(paths, manifests)}
     if any(stale.values()) and not drop_stale:
         listed = "; ".join(f"{p}: {', '.join(names)}" for p, names in stale.items() if names)
-        raise DatasetError(f"dataset episodes of scenarios defined otherwise now ({listed}): re-collect them "
+        raise DatasetError(f"dataset episodes of scenarios (or their teacher) defined otherwise now ({listed}): re-collect them "
                            f"(expertad-collect), or set data.drop_stale_scenarios=true to train without them")
     gamma = float(cfg.loss.gamma)
     train, vals = BCData(), []
@@ -100,7 +100,7 @@ def make_bc_data(cfg, obs_shapes: Mapping) -> tuple[BCData, TensorDict, dict[str
                 raise DatasetError(f"{path}: field {key!r} (BC target) is missing from the dataset")
         if stale[str(path)]:
             loaded = _without_scenarios(loaded, stale[str(path)])
-            print(f"[bc] {path}: left out the episodes of {', '.join(stale[str(path)])} (defined otherwise now; "
+            print(f"[bc] {path}: left out the episodes of {', '.join(stale[str(path)])} (scenario or teacher defined otherwise now; "
                   f"data.drop_stale_scenarios=true): {loaded.train.batch_size[0] + loaded.val.batch_size[0]} "
                   f"transitions kept")
             if loaded.train.batch_size[0] == 0:
