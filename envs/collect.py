@@ -40,7 +40,7 @@ from envs.demonstrator_policy import DemonstratorPolicy
 from envs.exits import run_interruptible
 from envs.make import make_env
 from envs.parallel import BACKENDS, add_backend_arguments, import_ray, map_tasks
-from envs.scenarios import SCENARIOS, get_scenario
+from envs.scenarios import SCENARIOS, get_scenario, scenario_definition
 from expertad.errors import EXIT_BAD_INPUT, InputError
 
 _ENVS: dict[tuple[str, str], Any] = {}
@@ -194,12 +194,6 @@ def episodes_per_scenario(scenarios: list[str], episodes: int, per_group: bool =
     return {name: counts[name] for name in scenarios}
 
 
-def scenario_entry(name: str) -> dict[str, Any]:
-    """What a dataset's manifest records of a scenario: its highway-env id and config (JSON types)."""
-    sc = get_scenario(name)
-    return json.loads(json.dumps({"env_id": sc.env_id, "config": sc.full_config()}))
-
-
 def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
     """Scenarios of a dataset whose episodes were collected under another definition (env id or
     config) than the registry's now, e.g. emergency-brake before its set speeds were fixed, or
@@ -208,7 +202,7 @@ def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
     recorded = manifest.get("driver_params")
     stale = []
     for name, entry in (manifest.get("scenarios") or {}).items():
-        if name not in SCENARIOS or json.loads(json.dumps(entry)) != scenario_entry(name):
+        if name not in SCENARIOS or json.loads(json.dumps(entry)) != scenario_definition(name):
             stale.append(name)
             continue
         now = json.loads(json.dumps(driver_params(name)))
@@ -247,7 +241,7 @@ def collect(
     eps = [td for _, _, td in results]
     stats_by = {name: [i for i, (n, _, _) in enumerate(results) if n == name] for name in scenarios}
     manifest = {
-        "scenarios": {name: scenario_entry(name) for name in scenarios},
+        "scenarios": {name: scenario_definition(name) for name in scenarios},
         "seeds": {name: [s for n, s, _ in results if n == name] for name in scenarios},
         "episode_index": [{"episode": i, "scenario": n, "seed": s} for i, (n, s, _) in enumerate(results)],
         "demonstrator": demonstrator,

@@ -12,6 +12,7 @@ Users test generalisation by overriding any highway-env config key:
 from __future__ import annotations
 
 import copy
+import json
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -19,7 +20,7 @@ from expertad.contract import SKILL_GROUPS
 from expertad.errors import InputError
 
 __all__ = [
-    "SCENARIOS", "SKILL_GROUPS", "POLICY_FREQUENCY", "GoalKind", "Scenario", "get_scenario", "scenarios_in_group",
+    "SCENARIOS", "SKILL_GROUPS", "scenario_definition", "POLICY_FREQUENCY", "GoalKind", "Scenario", "get_scenario", "scenarios_in_group",
 ]
 
 GoalKind = Literal["duration", "arrival", "exit", "pass"]
@@ -103,6 +104,13 @@ SCENARIOS: dict[str, Scenario] = {scenario.name: scenario for scenario in (
              skill="emergency_brake", goal_kind="duration", lead_brake=True,
              goal="survive a hard brake of the vehicle ahead, at a random moment, without crashing"),
 )}
+
+
+def scenario_definition(name: str) -> dict[str, Any]:
+    """What a dataset manifest or an evaluation records of a scenario, to tell later whether the
+    registry still defines it so: its highway-env id and config, as JSON types."""
+    scenario = get_scenario(name)
+    return json.loads(json.dumps({"env_id": scenario.env_id, "config": scenario.full_config()}))
 
 
 def get_scenario(name: str) -> Scenario:

@@ -264,11 +264,12 @@ def test_stale_scenarios_compare_config_and_driver_parameters():
     from today's; a manifest without recorded parameters reads as PARAMS_BEFORE_RECORDING."""
     import copy
 
-    from envs.collect import scenario_entry, stale_scenarios
+    from envs.collect import stale_scenarios
+    from envs.scenarios import scenario_definition
     from envs.demonstrator.params import SCENARIO_PARAMS, driver_params
 
     names = ["highway", "roundabout"]
-    fresh = {"scenarios": {n: scenario_entry(n) for n in names}, "driver_params": {n: driver_params(n) for n in names}}
+    fresh = {"scenarios": {n: scenario_definition(n) for n in names}, "driver_params": {n: driver_params(n) for n in names}}
     assert stale_scenarios(fresh) == []
     other_config = copy.deepcopy(fresh)
     other_config["scenarios"]["roundabout"]["config"]["duration"] = 99

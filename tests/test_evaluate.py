@@ -3,6 +3,7 @@ inputs (exit code + one-line message, no traceback), GIF and PNG output, open-lo
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import re
@@ -335,6 +336,14 @@ def test_compare_joins_evaluations_of_the_same_seeds(compared, tmp_path, capsys)
         merge_results([first, {**second, "config": {**second["config"], "seeds": [5, 6]}}], ["first.json", "second.json"])
     with pytest.raises(InputError, match=re.escape(f"policy label '{a}' is already")):
         merge_results([first, first], ["first.json", "again.json"])
+    # an evaluation of a scenario defined otherwise (e.g. emergency-brake before its set speeds were fixed)
+    assert results["config"]["scenario_definitions"]["highway"]["env_id"] == "highway-fast-v0"
+    older = copy.deepcopy(second)
+    older["config"]["scenario_definitions"]["highway"]["config"]["duration"] = 99
+    with pytest.raises(InputError, match="second.json: scenario.s. highway were defined otherwise"):
+        merge_results([first, older], ["first.json", "second.json"])
+    del older["config"]["scenario_definitions"]  # a file written before evaluations recorded them
+    assert set(merge_results([first, older], ["first.json", "second.json"])["policies"]) == {a, "renamed"}
     capsys.readouterr()
     assert compare_main([str(tmp_path / "first.json"), str(tmp_path / "first.json"), "--pair", a, a]) == 2
     assert "already in an earlier file" in capsys.readouterr().err

@@ -63,6 +63,12 @@ def merge_results(results: Sequence[dict[str, Any]], names: Sequence[str] | None
             if cfg.get(key) != first["config"].get(key):
                 raise InputError(f"{name}: config {key}={cfg.get(key)!r} differs from {names[0]}'s "
                                  f"{first['config'].get(key)!r}; joined evaluations must share it")
+        ours, theirs = first["config"].get("scenario_definitions"), cfg.get("scenario_definitions")
+        if ours is not None and theirs is not None:  # files written before 2026-12-20 do not record them
+            changed = sorted(n for n in set(ours) & set(theirs) if ours[n] != theirs[n])
+            if changed:
+                raise InputError(f"{name}: scenario(s) {', '.join(changed)} were defined otherwise than in "
+                                 f"{names[0]} (config.scenario_definitions); their episodes cannot be paired")
         for label, policy in other["policies"].items():
             if label in merged["policies"]:
                 raise InputError(f"{name}: policy label {label!r} is already in an earlier file; relabel one "

@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from envs.dataset import DatasetError, load_dataset
 from envs.parallel import map_tasks
-from envs.scenarios import get_scenario
+from envs.scenarios import get_scenario, scenario_definition
 from expertad.errors import InputError
 from policies.checkpoint import CheckpointError, load_checkpoint
 from trainers.common.pools import stop_pool
@@ -157,6 +157,8 @@ def evaluate_policies(
             "seeds": [seed + i for i in range(episodes)],
             "overrides": dict(overrides),
             "deterministic": deterministic,
+            # what each scenario was when evaluated (compare refuses to pair across definitions)
+            "scenario_definitions": {name: scenario_definition(name) for name in scenarios},
             "workers": workers,
             **({"backend": backend} if backend != "local" else {}),
             "metric_notes": "95% CIs: Wilson for rates, Student-t for means; groups pool episodes; "
