@@ -344,6 +344,22 @@ def test_compare_joins_evaluations_of_the_same_seeds(compared, tmp_path, capsys)
         merge_results([first, older], ["first.json", "second.json"])
     del older["config"]["scenario_definitions"]  # a file written before evaluations recorded them
     assert set(merge_results([first, older], ["first.json", "second.json"])["policies"]) == {a, "renamed"}
+    # leaving the changed scenario out: pairs on the rest, summaries recomputed from the episodes
+    from trainers.evaluation.compare import without_scenarios
+
+    older["config"]["scenario_definitions"] = copy.deepcopy(second["config"]["scenario_definitions"])
+    older["config"]["scenario_definitions"]["highway"]["config"]["duration"] = 99
+    (tmp_path / "older.json").write_text(json.dumps(older))
+    assert compare_main([str(tmp_path / "first.json"), str(tmp_path / "older.json"), "--pair", a, "renamed",
+                         "--exclude-scenario", "highway", "--json", str(tmp_path / "rest.json")]) == 0
+    (rest,) = json.loads((tmp_path / "rest.json").read_text())
+    assert rest["overall"]["pairs"] == 2 and set(rest["scenarios"]) == {"roundabout"}
+    only = without_scenarios(first, ["highway"])
+    kept = [r for r in first["policies"][a]["episode_records"] if r["scenario"] == "roundabout"]
+    assert only["policies"][a]["overall"]["episodes"] == len(kept) == 2
+    assert only["policies"][a]["overall"]["collision_rate"] == sum(r["crashed"] for r in kept) / 2
+    with pytest.raises(InputError, match="--exclude-scenario exit: not in its scenarios"):
+        without_scenarios(first, ["exit"])
     capsys.readouterr()
     assert compare_main([str(tmp_path / "first.json"), str(tmp_path / "first.json"), "--pair", a, a]) == 2
     assert "already in an earlier file" in capsys.readouterr().err

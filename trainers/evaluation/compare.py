@@ -15,7 +15,8 @@ teacher) evaluated once can be paired with policies evaluated later on the same 
         --merged-json all.json --merged-markdown all.md
 
 Joined files must agree on the scenarios, seeds, overrides and action mode, and their policy labels
-must differ; otherwise the error names the file and the field.
+must differ; otherwise the error names the file and the field. `--exclude-scenario NAME` leaves a
+scenario out of every file first (e.g. one whose definition changed between the evaluations).
 """
 
 from __future__ import annotations
@@ -26,10 +27,11 @@ import sys
 from typing import Any, Sequence
 
 from expertad.errors import EXIT_BAD_INPUT, InputError
-from trainers.evaluation.metrics import EpisodeRecord, paired_comparison
+from envs.scenarios import get_scenario
+from trainers.evaluation.metrics import EpisodeRecord, aggregate, expert_names_for, paired_comparison
 from trainers.evaluation.report import markdown_report, write_json
 
-__all__ = ["compare_pairs", "merge_results", "pairs_markdown", "main"]
+__all__ = ["compare_pairs", "merge_results", "pairs_markdown", "without_scenarios", "main"]
 
 #: what two evaluations must share for their episodes to be paired
 SHARED_CONFIG = ("seeds", "overrides", "deterministic")
@@ -40,6 +42,28 @@ def _records(results: dict[str, Any], label: str) -> list[EpisodeRecord]:
     if label not in policies:
         raise InputError(f"policy {label!r} is not in the results; expected one of {sorted(policies)}")
     return [EpisodeRecord.from_dict(r) for r in policies[label]["episode_records"]]
+
+
+def without_scenarios(results: dict[str, Any], names: Sequence[str], source: str = "results") -> dict[str, Any]:
+    """`results` without the episodes of scenarios `names`, every summary recomputed from the
+    remaining episode records (no comparisons: pair them again). InputError for a name the
+    evaluation does not hold."""
+    drop = set(names)
+    held = list(results["config"]["scenarios"])
+    unknown = sorted(drop - set(held))
+    if unknown:
+        raise InputError(f"{source}: --exclude-scenario {', '.join(unknown)}: not in its scenarios {held}")
+    config = {**results["config"], "scenarios": [n for n in held if n not in drop]}
+    if "scenario_definitions" in config:
+        config["scenario_definitions"] = {n: d for n, d in config["scenario_definitions"].items() if n not in drop}
+    skill_of = {n: get_scenario(n).skill for n in config["scenarios"]}
+    policies = {}
+    for label, policy in results["policies"].items():
+        records = [EpisodeRecord.from_dict(r) for r in policy["episode_records"] if r["scenario"] not in drop]
+        n_experts = max((len(r.expert_counts) for r in records), default=0)
+        summary = aggregate(records, skill_of, expert_names_for(n_experts) if n_experts else None)
+        policies[label] = {**policy, **summary, "episode_records": [r.to_dict() for r in records]}
+    return {"config": config, "policies": policies, "comparisons": []}
 
 
 def merge_results(results: Sequence[dict[str, Any]], names: Sequence[str] | None = None) -> dict[str, Any]:
@@ -115,6 +139,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("results", nargs="+", help="expertad-eval-env --json file(s); several are joined (same seeds)")
     ap.add_argument("--pair", nargs=2, action="append", required=True, metavar=("A", "B"),
                     help="policy labels; B - A is reported (repeat for more pairs)")
+    ap.add_argument("--exclude-scenario", action="append", default=[], metavar="NAME",
+                    help="leave this scenario out of every file before joining and pairing (repeatable)")
     ap.add_argument("--markdown", default=None, help="write the table here (also printed)")
     ap.add_argument("--json", default=None, help="write the comparisons as JSON")
     ap.add_argument("--merged-json", default=None, help="write the joined evaluation (every policy) as JSON")
@@ -133,6 +159,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise InputError(f"{path}: cannot read an evaluation JSON ({err})") from None
             if not isinstance(loaded[-1], dict) or not {"config", "policies"} <= set(loaded[-1]):
                 raise InputError(f"{path}: not an expertad-eval-env --json file (no config / policies)")
+            if args.exclude_scenario:
+                loaded[-1] = without_scenarios(loaded[-1], args.exclude_scenario, path)
         results = loaded[0] if len(loaded) == 1 else merge_results(loaded, args.results)
         comparisons = compare_pairs(results, [tuple(p) for p in args.pair])
     except InputError as err:
