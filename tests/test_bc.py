@@ -251,6 +251,44 @@ def test_stale_scenarios_are_refused_or_left_out(tiny_data, tmp_path):
     assert len(train) + val.batch_size[0] < len(full) + full_val.batch_size[0]
 
 
+def test_stale_default_dataset_is_collected_again(tmp_path):
+    """The default dataset is this config's cache: labelled by another driver, it is collected again."""
+    import json
+
+    from envs.collect import stale_scenarios
+    from trainers.imitation.data import ensure_default_dataset
+
+    cfg = make_cfg(f"data.default.out={tmp_path / 'demo'}", "data.default.scenarios=[highway]",
+                   "data.default.episodes=1", *TINY)
+    out = ensure_default_dataset(cfg)
+    path = out / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["driver_params"]["highway"]["horizon"] = 9.0  # as if labelled by another rule driver
+    path.write_text(json.dumps(manifest))
+    assert stale_scenarios(json.loads(path.read_text())) == ["highway"]
+    assert ensure_default_dataset(cfg) == out
+    assert stale_scenarios(json.loads(path.read_text())) == []
+
+
+def test_pipeline_refuses_a_stale_demo_dataset(tiny_data, tmp_path, capsys):
+    """The README's main job reuses its folder; demo data of an older scenario definition is refused
+    (its BC and PPO runs came from it), with what to do, before anything runs."""
+    import json
+    import shutil
+
+    from trainers.pipeline import main as pipeline_main
+
+    shutil.copytree(tiny_data, tmp_path / "qs" / "demo_data")
+    path = tmp_path / "qs" / "demo_data" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["scenarios"]["merge"]["config"]["duration"] = 99
+    path.write_text(json.dumps(manifest))
+    assert pipeline_main(["--out", str(tmp_path / "qs")]) == 2
+    err = capsys.readouterr().err
+    assert "holds episodes of merge as defined before" in err and f"remove {tmp_path / 'qs'}" in err
+    assert not (tmp_path / "qs" / "bc").exists()
+
+
 @pytest.mark.parametrize("override, message", [
     ("optim.lr=0", r"optim.lr=0: expected a number > 0"),
     ("optim.lr=-1e-3", r"optim.lr=-0.001: expected a number > 0"),

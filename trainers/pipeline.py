@@ -18,6 +18,9 @@ import sys
 import time
 from pathlib import Path
 
+from envs.collect import stale_scenarios
+from envs.dataset import read_manifest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -70,6 +73,11 @@ def main(argv: list[str] | None = None) -> int:
             "--out", str(data), "--workers", str(args.workers),
         ], "1/4 collect the demo dataset with the teacher (on highway and merge: the rule driver)")
     else:
+        stale = stale_scenarios(read_manifest(data))
+        if stale:  # its BC / PPO runs were trained on it too: nothing here is reusable
+            print(f"pipeline: {data} holds episodes of {', '.join(stale)} as defined before (scenario or teacher); "
+                  f"remove {out} or pass another --out to start again", file=sys.stderr)
+            return 2
         print(f"== 1/4 demo dataset exists: {data}")
 
     if not bc_ckpt.exists():

@@ -55,16 +55,21 @@ class BCData:
 
 def ensure_default_dataset(cfg) -> Path:
     """The dataset of `data.default` (the embedded demo: highway + merge, a few episodes; a recipe
-    may set another), collected on first use and reused while its manifest exists."""
+    may set another), collected on first use and reused while its manifest exists and its scenarios
+    and teacher are defined as now (otherwise collected again: it is this config's cache)."""
     out = Path(cfg.data.default.out)
+    stale: list[str] = []
     if (out / "manifest.json").is_file():
-        return out
+        stale = stale_scenarios(read_manifest(out))
+        if not stale:
+            return out
     d = cfg.data.default
     per_group = bool(d.get("per_group", False))
-    print(f"[bc] no data.path given: collecting the default dataset into {out} "
-          f"({', '.join(d.scenarios)}, {d.episodes} episodes {'per skill group' if per_group else 'each'})")
+    why = (f"{out} holds episodes of {', '.join(stale)} as defined before (scenario or teacher): collecting it "
+           f"again" if stale else f"no data.path given: collecting the default dataset into {out}")
+    print(f"[bc] {why} ({', '.join(d.scenarios)}, {d.episodes} episodes {'per skill group' if per_group else 'each'})")
     collect(list(d.scenarios), episodes=int(d.episodes), seed=int(d.seed), out=str(out), workers=int(d.workers),
-            per_group=per_group, demonstrator=str(d.get("demonstrator", "teacher")))
+            per_group=per_group, demonstrator=str(d.get("demonstrator", "teacher")), force=bool(stale))
     return out
 
 
