@@ -259,14 +259,20 @@ def test_per_group_balances_skill_groups():
         episodes_per_scenario(["highway", "highway-dense", "two-way"], 2, per_group=True)
 
 
-def test_stale_scenarios_compare_config_and_driver_parameters():
+def test_stale_scenarios_compare_config_and_driver_parameters(monkeypatch):
     """A manifest entry is stale when the scenario's config or the rule driver's parameters differ
     from today's; a manifest without recorded parameters reads as PARAMS_BEFORE_RECORDING."""
     import copy
 
     from envs.collect import stale_scenarios
     from envs.scenarios import scenario_definition
+    import dataclasses
+
     from envs.demonstrator.params import SCENARIO_PARAMS, driver_params
+
+    # as if highway's teacher had moved to the smooth speed choice after the manifests began recording
+    monkeypatch.setitem(SCENARIO_PARAMS, "highway", dataclasses.replace(SCENARIO_PARAMS["highway"],
+                                                                        speed_choice="sustainable"))
 
     names = ["highway", "roundabout"]
     fresh = {"scenarios": {n: scenario_definition(n) for n in names}, "driver_params": {n: driver_params(n) for n in names}}

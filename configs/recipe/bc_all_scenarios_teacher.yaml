@@ -7,9 +7,9 @@
 # More data helps (results/bc_more_data): collect a second set with the data.default settings below but
 # --seed 2000 --out data/all8_teacher_g100_s2000 (expertad-collect), then train on
 # "data.path=[data/all8_teacher_g100,data/all8_teacher_g100_s2000]": 44-50 % collisions after DAgger, against 54-64 %.
-# Sets collected before 2026-12-20 hold highway, merge, two-way and emergency-brake episodes of the old
-# emergency-brake set speeds and the old rule driver: BC refuses them; re-collect those scenarios into
-# their own folders and add data.drop_stale_scenarios=true (results/label_predictability, "Commands").
+# Sets collected before 2026-12-20 hold emergency-brake episodes of its old set speeds: BC refuses them;
+# re-collect emergency-brake into its own folder and add data.drop_stale_scenarios=true
+# (results/emergency_brake_speeds, "Commands").
 data:
   path: null              # the dataset below, collected by the first run that needs it, then reused
   default:

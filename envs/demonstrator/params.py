@@ -43,7 +43,8 @@ class DriverParams:
     # "threshold": FASTER whenever IDM toward the top set speed accelerates by > faster_threshold.
     # "sustainable": and only if IDM would still accelerate (>= 0) at the next set speed with the gap
     # to the leader as it is now (RuleDriver._faster_sustainable): no FASTER-SLOWER-FASTER cycling
-    # behind a leader whose speed lies between two set speeds.
+    # behind a leader whose speed lies between two set speeds. Measured, not adopted: its labels are
+    # easier to imitate, its student was not safer (results/smooth_teacher).
     speed_choice: str = "threshold"
 
     def __post_init__(self) -> None:
@@ -52,12 +53,12 @@ class DriverParams:
 
 
 SCENARIO_PARAMS: dict[str, DriverParams] = {
-    "highway": DriverParams(speed_choice="sustainable"),
+    "highway": DriverParams(),
     "highway-dense": DriverParams(),
-    "emergency-brake": DriverParams(speed_choice="sustainable"),
-    "merge": DriverParams(speed_choice="sustainable"),
+    "emergency-brake": DriverParams(),
+    "merge": DriverParams(),
     "exit": DriverParams(exit_lane_bias=3.0, keep_right_bias=0.0, max_braking_imposed=5.0),
-    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5, margin_lat0=0.6, speed_choice="sustainable"),
+    "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5, margin_lat0=0.6),
     "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5,
                                sibling_lanes=True),
     "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
