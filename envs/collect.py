@@ -202,7 +202,7 @@ def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
     recorded = manifest.get("driver_params")
     stale = []
     for name, entry in (manifest.get("scenarios") or {}).items():
-        if name not in SCENARIOS or json.loads(json.dumps(entry)) != scenario_definition(name):
+        if name not in SCENARIOS or entry != scenario_definition(name):  # both JSON types
             stale.append(name)
             continue
         now = json.loads(json.dumps(driver_params(name)))

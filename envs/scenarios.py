@@ -99,7 +99,7 @@ SCENARIOS: dict[str, Scenario] = {scenario.name: scenario for scenario in (
     # Set speeds down to 0 m/s: with highway-env's default 20/25/30 the ego can never slow below 20 m/s, so it
     # cannot stop behind a lead that brakes to a standstill and crashes whenever the next lane is occupied.
     # Evenly spaced (envs.make.check_target_speeds): until 2026-12-20 they were [0, 10, 20, 25, 30], with
-    # which highway-env's SLOWER from 20 m/s kept 20 and FASTER jumped to 30 (docs/scenarios.md).
+    # which highway-env's SLOWER from 20 m/s kept 20 and FASTER jumped to 30 (docs/demonstrator.md).
     Scenario("emergency-brake", "highway-fast-v0", _config([0, 7.5, 15, 22.5, 30], duration=20, vehicles_count=15),
              skill="emergency_brake", goal_kind="duration", lead_brake=True,
              goal="survive a hard brake of the vehicle ahead, at a random moment, without crashing"),

@@ -18,9 +18,6 @@ import sys
 import time
 from pathlib import Path
 
-from envs.collect import stale_scenarios
-from envs.dataset import read_manifest
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -73,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
             "--out", str(data), "--workers", str(args.workers),
         ], "1/4 collect the demo dataset with the teacher (on highway and merge: the rule driver)")
     else:
+        from envs.collect import stale_scenarios  # torch / highway-env only where a dataset exists to check
+        from envs.dataset import read_manifest
+
         stale = stale_scenarios(read_manifest(data))
         if stale:  # its BC / PPO runs were trained on it too: nothing here is reusable
             print(f"pipeline: {data} holds episodes of {', '.join(stale)} as defined before (scenario or teacher); "

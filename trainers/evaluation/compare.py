@@ -28,7 +28,7 @@ from typing import Any, Sequence
 
 from expertad.errors import EXIT_BAD_INPUT, InputError
 from envs.scenarios import get_scenario
-from trainers.evaluation.metrics import EpisodeRecord, aggregate, expert_names_for, paired_comparison
+from trainers.evaluation.metrics import EpisodeRecord, aggregate_policy, paired_comparison
 from trainers.evaluation.report import markdown_report, write_json
 
 __all__ = ["compare_pairs", "merge_results", "pairs_markdown", "without_scenarios", "main"]
@@ -60,9 +60,8 @@ def without_scenarios(results: dict[str, Any], names: Sequence[str], source: str
     policies = {}
     for label, policy in results["policies"].items():
         records = [EpisodeRecord.from_dict(r) for r in policy["episode_records"] if r["scenario"] not in drop]
-        n_experts = max((len(r.expert_counts) for r in records), default=0)
-        summary = aggregate(records, skill_of, expert_names_for(n_experts) if n_experts else None)
-        policies[label] = {**policy, **summary, "episode_records": [r.to_dict() for r in records]}
+        policies[label] = {**policy, **aggregate_policy(records, skill_of),
+                           "episode_records": [r.to_dict() for r in records]}
     return {"config": config, "policies": policies, "comparisons": []}
 
 

@@ -277,6 +277,14 @@ def paired_comparison(a: Sequence[EpisodeRecord], b: Sequence[EpisodeRecord]) ->
     return out
 
 
+def aggregate_policy(episodes: Sequence[EpisodeRecord],
+                     skill_of: Callable[[str], str] | Mapping[str, str]) -> dict[str, Any]:
+    """`aggregate` of one policy's episodes, its experts named from the router width its records
+    show (none for a policy without a router)."""
+    n_experts = max((len(r.expert_counts) for r in episodes), default=0)
+    return aggregate(episodes, skill_of, expert_names_for(n_experts) if n_experts else None)
+
+
 def expert_names_for(n_experts: int) -> list[str]:
     """Router-output order names of `n_experts` experts (expertad.config.EXPERT_NAMES when they match)."""
     if n_experts == len(EXPERT_NAMES):

@@ -30,7 +30,7 @@ from envs.scenarios import get_scenario, scenario_definition
 from expertad.errors import InputError
 from policies.checkpoint import CheckpointError, load_checkpoint
 from trainers.common.pools import stop_pool
-from trainers.evaluation.metrics import EpisodeRecord, aggregate, expert_names_for, paired_comparison
+from trainers.evaluation.metrics import EpisodeRecord, aggregate_policy, paired_comparison
 from trainers.evaluation.open_loop import OpenLoopMetrics
 from trainers.evaluation.rollout import EpisodeTask, PolicySpec, load_checkpoint_policy, make_eval_env, run_episode
 
@@ -172,9 +172,7 @@ def evaluate_policies(
         by_policy.setdefault(task.policy.label, []).append(record)
     for policy in policies:
         recs = by_policy[policy.label]
-        n_experts = max((len(r.expert_counts) for r in recs), default=0)
-        names = expert_names_for(n_experts) if n_experts else None
-        result = aggregate(recs, skill_of, names)
+        result = aggregate_policy(recs, skill_of)
         result["policy"] = {"kind": policy.kind, "path": policy.path, "demonstrator": policy.demonstrator}
         result["episode_records"] = [r.to_dict() for r in recs]
         out["policies"][policy.label] = result
