@@ -35,7 +35,8 @@ from tqdm import tqdm
 
 from envs.dataset import prepare_out, write_dataset
 from envs.demonstrator import DEMONSTRATOR_KINDS, driver_kind
-from envs.demonstrator.params import PARAMS_BEFORE_RECORDING, driver_params
+from envs.demonstrator.params import (PARAMS_BEFORE_RECORDING, SEARCH_PARAMS_BEFORE_RECORDING, driver_params,
+                                      search_params)
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.exits import run_interruptible
 from envs.make import make_env
@@ -197,9 +198,11 @@ def episodes_per_scenario(scenarios: list[str], episodes: int, per_group: bool =
 def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
     """Scenarios of a dataset whose episodes were collected under another definition (env id or
     config) than the registry's now, e.g. emergency-brake before its set speeds were fixed, or
-    labelled by a rule driver with other parameters (`driver_params`; a manifest written before it
-    recorded them is read as `PARAMS_BEFORE_RECORDING` over today's parameters)."""
+    labelled by a driver with other parameters: the rule driver's (`driver_params`; a manifest written
+    before it recorded them is read as `PARAMS_BEFORE_RECORDING` over today's parameters) and, where
+    the search labelled a scenario, the search's (`search_params`; unrecorded: SEARCH_PARAMS_BEFORE_RECORDING)."""
     recorded = manifest.get("driver_params")
+    kinds = manifest.get("demonstrator_per_scenario") or {}
     stale = []
     for name, entry in (manifest.get("scenarios") or {}).items():
         if name not in SCENARIOS or entry != scenario_definition(name):  # both JSON types
@@ -209,6 +212,12 @@ def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
         then = recorded.get(name) if recorded is not None else {**now, **PARAMS_BEFORE_RECORDING}
         if then != now:
             stale.append(name)
+            continue
+        kind = kinds.get(name) or driver_kind(name, str(manifest.get("demonstrator", "rule")))
+        if kind == "search":
+            then = (manifest.get("search_params") or {}).get(name, SEARCH_PARAMS_BEFORE_RECORDING)
+            if then != json.loads(json.dumps(search_params(name))):
+                stale.append(name)
     return sorted(stale)
 
 
@@ -247,6 +256,7 @@ def collect(
         "demonstrator": demonstrator,
         "demonstrator_per_scenario": {name: driver_kind(name, demonstrator) for name in scenarios},
         "driver_params": {name: driver_params(name) for name in scenarios},
+        "search_params": {name: search_params(name) for name in scenarios if driver_kind(name, demonstrator) == "search"},
         "recipe": {"episodes": episodes, "per_group": per_group, "episodes_per_scenario": counts,
                    "first_seed": seed},
         "future_targets": "future_ego/future_agents at t+1,t+2,t+3 s in the ego frame at t; past the episode "

@@ -286,3 +286,31 @@ def test_stale_scenarios_compare_config_and_driver_parameters(monkeypatch):
     unrecorded = {"scenarios": fresh["scenarios"]}  # written before the manifests recorded the parameters
     expected = sorted(n for n in names if SCENARIO_PARAMS[n].speed_choice != "threshold")
     assert expected == ["highway"] and stale_scenarios(unrecorded) == expected
+
+
+def test_stale_scenarios_compare_the_search_parameters_where_the_search_labelled(monkeypatch):
+    """A search-labelled scenario is stale when the search's parameters differ from today's; a manifest
+    without them reads as SEARCH_PARAMS_BEFORE_RECORDING; a rule-labelled scenario ignores them."""
+    import copy
+    import dataclasses
+
+    from envs.collect import stale_scenarios
+    from envs.demonstrator.params import (SCENARIO_SEARCH_PARAMS, SEARCH_PARAMS_BEFORE_RECORDING, SearchParams,
+                                          driver_params, search_params)
+    from envs.scenarios import scenario_definition
+
+    names = ["exit", "intersection"]
+    manifest = {"scenarios": {n: scenario_definition(n) for n in names},
+                "driver_params": {n: driver_params(n) for n in names},
+                "demonstrator": "teacher", "demonstrator_per_scenario": {"exit": "search", "intersection": "rule"},
+                "search_params": {"exit": search_params("exit")}}
+    assert stale_scenarios(manifest) == []
+    monkeypatch.setitem(SCENARIO_SEARCH_PARAMS, "exit", dataclasses.replace(SCENARIO_SEARCH_PARAMS["exit"], depth=7))
+    monkeypatch.setitem(SCENARIO_SEARCH_PARAMS, "intersection", SearchParams(depth=7))
+    assert stale_scenarios(manifest) == ["exit"]  # intersection was labelled by the rule driver
+    unrecorded = copy.deepcopy(manifest)
+    del unrecorded["search_params"]
+    monkeypatch.setitem(SCENARIO_SEARCH_PARAMS, "exit", SearchParams(**SEARCH_PARAMS_BEFORE_RECORDING))
+    assert stale_scenarios(unrecorded) == []
+    monkeypatch.setitem(SCENARIO_SEARCH_PARAMS, "exit", SearchParams(beam=2))
+    assert stale_scenarios(unrecorded) == ["exit"]

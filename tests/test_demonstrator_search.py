@@ -122,3 +122,27 @@ def test_config_names_a_bad_demonstrator_kind():
     assert "dagger.demonstrator" in text and "oracle" in text and "data.default.demonstrator" in text
     assert "teacher" in text  # what was expected
     validate_config(compose_config("bc", ["run_dir=/tmp/x", "recipe=bc_all_scenarios_teacher"]), "bc")
+
+
+def test_exit_plans_that_change_lanes_earlier_are_worth_more_with_lane_urgency():
+    """lane_urgency charges the lane changes still needed after every decision of a plan: of two plans
+    ending in the same state with the same progress, the one that left its lane changes for later
+    (more lane debt) is worth less; without urgency both are worth the same."""
+    from envs.demonstrator.search import _Plan
+
+    env = make_raw_env("exit")
+    env.reset(seed=0)
+    u = env.unwrapped
+    from envs.simulator import lanes_to_exit
+    lanes = lanes_to_exit(u)
+    assert lanes == 6  # the ego starts in the leftmost of six lanes
+    urgent = SearchDemonstrator("exit", seed=0, params=SearchParams(lane_urgency=20.0))
+    early, late = _Plan(u, 50.0, None, lane_debt=6.0), _Plan(u, 50.0, None, lane_debt=15.0)
+    assert urgent._value(early) == pytest.approx(50.0 - 60.0 * lanes - 20.0 * 6.0)
+    assert urgent._value(late) == pytest.approx(50.0 - 60.0 * lanes - 20.0 * 15.0)
+    flat = SearchDemonstrator("exit", seed=0, params=SearchParams(lane_urgency=0.0))
+    assert flat._value(early) == flat._value(late)
+    # the debt a child plan carries is its parent's plus the lane changes left after its decision
+    child = urgent._child(_Plan(u, 0.0, None, lane_debt=3.0), int(Action.LANE_RIGHT))
+    assert child.lane_debt == pytest.approx(3.0 + lanes_to_exit(child.sim))
+    assert lanes_to_exit(child.sim) == lanes - 1

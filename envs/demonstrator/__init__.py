@@ -36,9 +36,9 @@ SearchDemonstrator ("search", privileged)
     targets, the search where it does not (highway-dense, exit, roundabout, intersection). The
     default of data collection, DAgger labelling and the evaluation's demonstrator baseline.
 
-Modules: `params` (DriverParams, SCENARIO_PARAMS, TEACHER_KINDS), `prediction` (the other vehicles' and the
-ego's predicted motion), `rule` (RuleDemonstrator), `lookahead` (LookaheadDemonstrator), `search`
-(SearchDemonstrator, SearchParams).
+Modules: `params` (DriverParams, SCENARIO_PARAMS, SearchParams, SCENARIO_SEARCH_PARAMS, TEACHER_KINDS),
+`prediction` (the other vehicles' and the ego's predicted motion), `rule` (RuleDemonstrator), `lookahead`
+(LookaheadDemonstrator), `search` (SearchDemonstrator).
 
 No driver draws random numbers from the simulator's generators, so labelling a state (e.g.
 `make_env(..., expert_labels=True)`) never changes the episode that follows.
@@ -47,14 +47,15 @@ No driver draws random numbers from the simulator's generators, so labelling a s
 from __future__ import annotations
 
 from envs.demonstrator.lookahead import LookaheadDemonstrator
-from envs.demonstrator.params import SCENARIO_PARAMS, TEACHER_KINDS, DriverParams, driver_kind, teacher_kind
+from envs.demonstrator.params import (SCENARIO_PARAMS, SCENARIO_SEARCH_PARAMS, TEACHER_KINDS, DriverParams, SearchParams,
+                                      driver_kind, teacher_kind)
 from envs.demonstrator.rule import RuleDemonstrator
-from envs.demonstrator.search import SearchDemonstrator, SearchParams
+from envs.demonstrator.search import SearchDemonstrator
 from envs.scenarios import get_scenario
 from expertad.errors import InputError
 
 __all__ = ["make_demonstrator", "RuleDemonstrator", "LookaheadDemonstrator", "SearchDemonstrator", "SearchParams",
-           "DriverParams", "SCENARIO_PARAMS", "DEMONSTRATOR_KINDS", "TEACHER_KINDS", "teacher_kind",
+           "DriverParams", "SCENARIO_PARAMS", "SCENARIO_SEARCH_PARAMS", "DEMONSTRATOR_KINDS", "TEACHER_KINDS", "teacher_kind",
            "driver_kind"]
 
 DEMONSTRATOR_KINDS = ("rule", "lookahead", "search", "teacher")

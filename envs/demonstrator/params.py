@@ -1,4 +1,4 @@
-"""Tunable parameters of the rule driver, and their values per scenario."""
+"""Tunable parameters of the rule driver and of the search, and their values per scenario."""
 
 from __future__ import annotations
 
@@ -65,6 +65,44 @@ SCENARIO_PARAMS: dict[str, DriverParams] = {
 }
 
 
+@dataclass(frozen=True)
+class SearchParams:
+    """Tunable parameters of the search (envs.demonstrator.search; units in brackets)."""
+
+    depth: int = 3  # [decisions] searched
+    beam: int = 1  # plans kept per first action at each depth
+    fallback: int = 3  # [decisions] of holding / braking after a plan that must stay crash-free
+    tolerance: float = 10.0  # [m] the rule driver's action is kept when this close to the best plan
+    goal_bonus: float = 500.0  # [m-equivalent] for reaching the scenario's goal within the plan
+    lane_cost: float = 60.0  # [m] per lane change still needed to reach the exit lane (exit)
+    # [m] per lane change still needed after each decision of the plan, summed (exit): a plan that
+    # changes lanes early is worth more than one that leaves them to its end (which, re-planned every
+    # decision, would be put off for ever)
+    lane_urgency: float = 0.0
+
+
+SCENARIO_SEARCH_PARAMS: dict[str, SearchParams] = {
+    "highway-dense": SearchParams(),
+    "roundabout": SearchParams(),
+    "intersection": SearchParams(),
+    # Six lane changes to make, into right lanes slower than the ego's lowest set speed: plans are
+    # charged 40 m for every lane change still needed after each of their decisions, so the search
+    # changes lanes as soon as it can instead of leaving it to the end of every plan
+    # (docs/demonstrator.md, "exit"; results/teacher/exit_urgency).
+    "exit": SearchParams(lane_urgency=40.0),
+}
+
+
+def scenario_search_params(scenario_name: str) -> SearchParams:
+    """The search's parameters in `scenario_name` (SCENARIO_SEARCH_PARAMS; the defaults elsewhere)."""
+    return SCENARIO_SEARCH_PARAMS.get(scenario_name, SearchParams())
+
+
+def search_params(scenario_name: str) -> dict[str, Any]:
+    """`scenario_search_params` as a dict (what a dataset's manifest records for its search-labelled scenarios)."""
+    return asdict(scenario_search_params(scenario_name))
+
+
 # The project's teacher (`make_demonstrator(name, kind="teacher")`, the default of data collection and
 # DAgger labelling): the rule driver where it meets the teacher targets on held-out seeds, the search
 # (the rule driver overruled by a beam search on simulator copies, envs.demonstrator.search) where it
@@ -100,3 +138,10 @@ def driver_params(scenario_name: str) -> dict[str, Any]:
 #: What differs from `driver_params` for datasets written before manifests recorded the parameters
 #: (2026-12-20): `speed_choice` did not exist, every scenario drove as "threshold" does.
 PARAMS_BEFORE_RECORDING: dict[str, Any] = {"speed_choice": "threshold"}
+
+
+#: The search's parameters in every scenario before manifests recorded them (2026-12-21): one set for
+#: all. A dataset without `search_params` was labelled with these.
+SEARCH_PARAMS_BEFORE_RECORDING: dict[str, Any] = {"depth": 3, "beam": 1, "fallback": 3, "tolerance": 10.0,
+                                                  "goal_bonus": 500.0, "lane_cost": 60.0,
+                                                  "lane_urgency": 0.0}

@@ -9,7 +9,8 @@ fixed-seed generator, never from the simulator's (labelling a state never change
 For every available first action, a beam of `SearchParams.beam` plans is grown `depth` decisions deep
 over every available action. A plan is worth the distance the ego drives along its road (its progress:
 speed integrated over time), plus `goal_bonus` once the scenario's goal is reached, minus
-`lane_cost` metres per lane change still needed to reach the exit (exit). A plan whose simulated ego
+`lane_cost` metres per lane change still needed to reach the exit at its end and `lane_urgency` metres per
+lane change still needed after each of its decisions (exit). A plan whose simulated ego
 crashes is worth `CRASH_VALUE` plus 10 per second it lasted (a later crash is the lesser evil); a plan
 from whose end neither holding nor braking for `fallback` more decisions avoids a crash loses
 `DEAD_END_COST` (it drives into a trap the horizon does not show), and a dead end is kept in the beam
@@ -24,9 +25,9 @@ measured cost per scenario (a median of 1.0-1.8 s per decision on a shared 2-cor
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
+from envs.demonstrator.params import SearchParams, scenario_search_params
 from envs.demonstrator.prediction import fork_simulator
 from envs.demonstrator.rule import RuleDemonstrator, nothing_to_decide
 from envs.scenarios import get_scenario
@@ -37,25 +38,14 @@ CRASH_VALUE = -1.0e4  # plan value of a crash at t = 0 [m-equivalent]
 DEAD_END_COST = 5.0e3  # subtracted when no fallback from the plan's end avoids a crash
 
 
-@dataclass(frozen=True)
-class SearchParams:
-    """Tunable parameters of the search (units in brackets)."""
-
-    depth: int = 3  # [decisions] searched
-    beam: int = 1  # plans kept per first action at each depth
-    fallback: int = 3  # [decisions] of holding / braking after a plan that must stay crash-free
-    tolerance: float = 10.0  # [m] the rule driver's action is kept when this close to the best plan
-    goal_bonus: float = 500.0  # [m-equivalent] for reaching the scenario's goal within the plan
-    lane_cost: float = 60.0  # [m] per lane change still needed to reach the exit lane (exit)
-
-
 class _Plan:
     """A simulator copy at the end of a plan, the distance driven to get there [m] and the time of a crash."""
 
-    __slots__ = ("sim", "progress", "crash_time", "value")
+    __slots__ = ("sim", "progress", "crash_time", "lane_debt", "value")
 
-    def __init__(self, sim: Any, progress: float, crash_time: float | None) -> None:
+    def __init__(self, sim: Any, progress: float, crash_time: float | None, lane_debt: float = 0.0) -> None:
         self.sim, self.progress, self.crash_time = sim, progress, crash_time
+        self.lane_debt = lane_debt  # exit: lane changes still needed, summed over the plan's decisions
         self.value = -math.inf
 
 
@@ -67,7 +57,7 @@ class SearchDemonstrator:
     def __init__(self, scenario_name: str, seed: int | None = None, params: SearchParams | None = None):
         self.scenario = get_scenario(scenario_name)
         self.rule = RuleDemonstrator(scenario_name, seed=seed)
-        self.params = params or SearchParams()
+        self.params = params or scenario_search_params(scenario_name)
         self.seed = seed
         self.overruled = 0  # decisions where the search took another action than the rule driver
         self.decisions = 0
@@ -102,7 +92,8 @@ class SearchDemonstrator:
         sim = self._fork(plan.sim)
         driven = self._advance(sim, action)
         crash = float(sim.time) if sim.vehicle.crashed else None
-        return _Plan(sim, plan.progress + driven, crash)
+        debt = plan.lane_debt + (lanes_to_exit(sim) if self.scenario.goal_kind == "exit" else 0)
+        return _Plan(sim, plan.progress + driven, crash, debt)
 
     # ------------------------------------------------------------------ value
     def _goal(self, sim: Any) -> bool:
@@ -124,7 +115,7 @@ class SearchDemonstrator:
             if plan.sim.vehicle.lane_index[0] in ("2", "3"):  # drove past the exit on the highway
                 value -= p.goal_bonus
             else:
-                value -= p.lane_cost * lanes_to_exit(plan.sim)
+                value -= p.lane_cost * lanes_to_exit(plan.sim) + p.lane_urgency * plan.lane_debt
         return value
 
     def _has_fallback(self, plan: _Plan) -> bool:
