@@ -84,7 +84,10 @@ class SearchParams:
 SCENARIO_SEARCH_PARAMS: dict[str, SearchParams] = {
     "highway-dense": SearchParams(),
     "roundabout": SearchParams(),
-    "intersection": SearchParams(),
+    # The rule driver's gap acceptance waits longer than it must, and a 13 s episode has no time to
+    # spare (~110 m at a 9 m/s top set speed): its action stands only within 3 m of the best plan
+    # (10 m elsewhere; results/teacher/intersection_tolerance).
+    "intersection": SearchParams(tolerance=3.0),
     # Six lane changes to make, into right lanes slower than the ego's lowest set speed: plans are
     # charged 40 m for every lane change still needed after each of their decisions, so the search
     # changes lanes as soon as it can instead of leaving it to the end of every plan

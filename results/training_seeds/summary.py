@@ -1,0 +1,44 @@
+"""Collision % per scenario of one recipe trained on several seeds, with the mean and the standard
+deviation over the seeds (the spread that a single training run hides):
+
+    python results/training_seeds/summary.py
+"""
+import json
+import statistics
+from pathlib import Path
+
+HERE = Path(__file__).parent
+EB = HERE.parent / "emergency_brake_speeds"
+# stage -> [(seed, file, label)]
+RUNS = {
+    "BC": [(s, f, f"expert-ads-eb2-s{s}:bc") for s, f in ((1, EB / "eval_bc.json"), (2, HERE / "eval_s2.json"), (3, HERE / "eval_s3.json"))],
+    "BC + DAgger": [(s, f, f"expert-ads-eb2-s{s}:bc+dagger") for s, f in ((1, EB / "eval_bc.json"), (2, HERE / "eval_s2.json"), (3, HERE / "eval_s3.json"))],
+    # PPO with seed=S from BC seed S (seed 1: the run of results/emergency_brake_speeds with seed=1)
+    "BC + DAgger + PPO": [(1, EB / "eval_ppo_seed1.json", "expert-ads-eb2-s1:bc+dagger+ppo-seed1")]
+    + [(s, HERE / f"eval_ppo_s{s}.json", f"expert-ads-eb2-s{s}:bc+dagger+ppo") for s in (2, 3)],
+}
+
+
+def main() -> None:
+    for stage, runs in RUNS.items():
+        results = []
+        for seed, path, label in runs:
+            if path.exists():
+                results.append((seed, json.loads(path.read_text())["policies"][label]))
+        if not results:
+            continue
+        seeds = [s for s, _ in results]
+        print(f"\n**{stage}** (collision %, seeds {', '.join(map(str, seeds))})\n")
+        print("| scenario | " + " | ".join(f"seed {s}" for s in seeds) + " | mean | SD |")
+        print("| --- |" + " --- |" * (len(seeds) + 2))
+        scenarios = list(results[0][1]["scenarios"])
+        for name in scenarios + ["overall"]:
+            rates = [100 * (r["overall"] if name == "overall" else r["scenarios"][name])["collision_rate"] for _, r in results]
+            sd = statistics.stdev(rates) if len(rates) > 1 else float("nan")
+            row = " | ".join(f"{x:.0f}" for x in rates)
+            title = f"**{name}**" if name == "overall" else name
+            print(f"| {title} | {row} | {statistics.mean(rates):.1f} | {sd:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
