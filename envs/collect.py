@@ -246,6 +246,7 @@ def collect(
     counts = episodes_per_scenario(scenarios, episodes, per_group)
     prepare_out(out, force)  # fail before spending minutes collecting
     jobs = [(name, seed + i, demonstrator) for name in scenarios for i in range(counts[name])]
+    kinds = {name: driver_kind(name, demonstrator) for name in scenarios}
     results = run_jobs(jobs, workers, progress=progress, backend=backend, ray_address=ray_address)
     eps = [td for _, _, td in results]
     stats_by = {name: [i for i, (n, _, _) in enumerate(results) if n == name] for name in scenarios}
@@ -254,9 +255,9 @@ def collect(
         "seeds": {name: [s for n, s, _ in results if n == name] for name in scenarios},
         "episode_index": [{"episode": i, "scenario": n, "seed": s} for i, (n, s, _) in enumerate(results)],
         "demonstrator": demonstrator,
-        "demonstrator_per_scenario": {name: driver_kind(name, demonstrator) for name in scenarios},
+        "demonstrator_per_scenario": kinds,
         "driver_params": {name: driver_params(name) for name in scenarios},
-        "search_params": {name: search_params(name) for name in scenarios if driver_kind(name, demonstrator) == "search"},
+        "search_params": {name: search_params(name) for name in scenarios if kinds[name] == "search"},
         "recipe": {"episodes": episodes, "per_group": per_group, "episodes_per_scenario": counts,
                    "first_seed": seed},
         "future_targets": "future_ego/future_agents at t+1,t+2,t+3 s in the ego frame at t; past the episode "

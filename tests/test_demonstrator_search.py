@@ -12,6 +12,7 @@ from envs.demonstrator.params import TEACHER_KINDS, teacher_kind
 from envs.demonstrator.search import CRASH_VALUE
 from envs.make import make_raw_env
 from envs.scenarios import SCENARIOS
+from envs.simulator import lanes_to_exit
 from expertad.contract import Action
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
@@ -133,7 +134,6 @@ def test_exit_plans_that_change_lanes_earlier_are_worth_more_with_lane_urgency()
     env = make_raw_env("exit")
     env.reset(seed=0)
     u = env.unwrapped
-    from envs.simulator import lanes_to_exit
     lanes = lanes_to_exit(u)
     assert lanes == 6  # the ego starts in the leftmost of six lanes
     urgent = SearchDemonstrator("exit", seed=0, params=SearchParams(lane_urgency=20.0))

@@ -29,7 +29,7 @@ LookaheadDemonstrator ("lookahead", privileged)
 SearchDemonstrator ("search", privileged)
     The rule driver, overruled by a beam search on copies of the simulator (other vehicles react as
     they will) where its action is clearly worse: a crash, a dead end (no hold / brake escape from the
-    plan's end), or more than 10 m less progress (envs.demonstrator.search). 0.3-2 s per decision.
+    plan's end), or more than `tolerance` less progress (10 m; 3 m in intersection; envs.demonstrator.search). 0.3-2 s per decision.
 
 "teacher"
     Each scenario's teacher (params.TEACHER_KINDS): the rule driver where it meets the teacher

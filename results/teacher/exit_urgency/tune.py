@@ -3,6 +3,9 @@
     python results/teacher/exit_urgency/tune.py exit 0:40 '{"u40": {"search": {"lane_urgency": 40}}}'
 
 SEEDS: "a:b" (a range) or "s1,s2,..."; VARIANTS: name -> {"search": SearchParams fields, "rule": DriverParams fields}.
+A variant's search starts from `SearchParams()` (the search before 2026-12-21, as in the tables), not from
+the scenario's SCENARIO_SEARCH_PARAMS; its rule driver from the scenario's SCENARIO_PARAMS. Success here is
+"goal reached, no crash" (the evaluation also asks the ego to be on the road at the end).
 """
 import dataclasses, json, sys, time
 from envs.make import make_raw_env
