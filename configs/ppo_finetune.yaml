@@ -21,6 +21,8 @@ env:
   collision_penalty: 1.0    # added (as -coefficient) to the reward on the crash step
   goal_bonus: 0.0           # added to the reward on the step the goal is first reached; 0 = none
                             # (highway-env pays nothing for arriving: envs/transforms.py GoalBonus)
+  lane_shaping: 0.0         # exit: reward per lane change toward the exit lane, minus as much per change
+                            # away from it; 0 = none (envs/transforms.py LaneShaping)
   teacher: rule             # who labels every visited state for loss.teacher_coeff (envs.demonstrator kinds;
                             # "teacher" = the search in 4 scenarios, ~0.5 s a decision on a free core)
   overrides: {}             # highway-env config overrides applied to every training scenario

@@ -46,8 +46,8 @@ from envs.observation import (
     ObservationConfig,
 )
 from envs.scenarios import Scenario, get_scenario
-from envs.simulator import in_exit_lane, restore_vehicle_class_defaults, scenario_defaults
-from envs.transforms import make_transforms
+from envs.simulator import in_exit_lane, lanes_to_exit, restore_vehicle_class_defaults, scenario_defaults
+from envs.transforms import LANES_TO_GOAL_KEY, make_transforms
 from expertad.contract import ACTION_NAMES, NUM_ACTIONS, Action
 from expertad.errors import InputError
 
@@ -193,8 +193,9 @@ def observation_space(config: ObservationConfig) -> spaces.Dict:
     )
 
 
-def facts_spec(config: ObservationConfig, expert_labels: bool) -> Composite:
-    """Specs of the non-observation keys the wrapper writes at reset and every step."""
+def facts_spec(config: ObservationConfig, expert_labels: bool, lane_progress: bool = False) -> Composite:
+    """Specs of the non-observation keys the wrapper writes at reset and every step (`lanes_to_goal`
+    only with `lane_progress`, so that the env's keys are as before without it)."""
     K = config.agents_count
     spec = Composite(
         action_mask=Categorical(2, shape=(NUM_ACTIONS,), dtype=torch.bool),
@@ -209,6 +210,8 @@ def facts_spec(config: ObservationConfig, expert_labels: bool) -> Composite:
     )
     if expert_labels:
         spec["expert_action"] = Categorical(NUM_ACTIONS, shape=(), dtype=torch.int64)
+    if lane_progress:
+        spec[LANES_TO_GOAL_KEY] = Unbounded(shape=(1,), dtype=torch.float32)  # lane changes still needed
     return spec
 
 
@@ -224,9 +227,12 @@ class ScenarioWrapper(gym.Wrapper):
         scenario: Scenario,
         obs_config: ObservationConfig | None = None,
         demonstrator: Any = None,
+        lane_progress: bool = False,
     ) -> None:
         super().__init__(env)
         self.scenario = scenario
+        self.lane_progress = bool(lane_progress)  # write the `lanes_to_goal` fact
+        self._lanes_to_goal = 0
         self.obs_config = obs_config or ObservationConfig()
         self.builder = ObservationBuilder(self.obs_config)
         self.event = LeadBrakeEvent() if scenario.lead_brake else None
@@ -303,7 +309,19 @@ class ScenarioWrapper(gym.Wrapper):
             obs["nav"]["command"] = command
         if self.demonstrator is not None:
             facts["expert_action"] = np.asarray(int(self.demonstrator.act(env)), dtype=np.int64)
+        if self.lane_progress:
+            facts[LANES_TO_GOAL_KEY] = np.array([self._update_lanes_to_goal(env, arrived)], dtype=np.float32)
         return obs, {FACTS_KEY: facts}
+
+    def _update_lanes_to_goal(self, env: Any, arrived: bool) -> int:
+        """Lane changes the ego still needs toward its goal lane: in exit the lanes between its target
+        lane and the exit lane (0 once there), in every other scenario 0. After the ego has passed
+        the exit on the highway the count keeps its last value: missing the exit is not reaching it."""
+        if self.scenario.goal_kind != "exit" or arrived or in_exit_lane(env):
+            self._lanes_to_goal = 0
+        elif env.vehicle.target_lane_index[0] in ("0", "1"):  # before the exit
+            self._lanes_to_goal = lanes_to_exit(env)
+        return self._lanes_to_goal
 
     def _reset_progress(self, env: Any) -> None:
         network = env.road.network
@@ -430,6 +448,7 @@ def make_env(
     overrides: dict[str, Any] | None = None,
     collision_penalty: float = 1.0,
     goal_bonus: float = 0.0,
+    lane_shaping: float = 0.0,
     expert_labels: bool = False,
     demonstrator: Any = "rule",
     obs_config: ObservationConfig | dict[str, Any] | None = None,
@@ -443,6 +462,9 @@ def make_env(
     collision_penalty: subtracted from the reward on the crash step (reward units).
     goal_bonus: added to the reward on the step the goal is first reached (reward units; 0: none,
         and no `goal_bonus` key; envs.transforms.GoalBonus says why).
+    lane_shaping: reward per lane change made toward the goal lane (exit), minus as much per lane
+        change away from it (envs.transforms.LaneShaping; 0: none, and no `lanes_to_goal` /
+        `lane_shaping` keys).
     expert_labels: write the demonstrator's action `expert_action` (int64 []) at every reset/step.
     demonstrator: the kind passed to `envs.demonstrator.make_demonstrator`, or an object with
         `reset()` and `act(env_unwrapped) -> int`.
@@ -451,15 +473,18 @@ def make_env(
     kw: forwarded to torchrl's `GymWrapper` (e.g. `device`).
     """
     scenario = get_scenario(name)
+    if not lane_shaping >= 0:
+        raise InputError(f"lane_shaping must be a number >= 0, got {lane_shaping!r}")
     if isinstance(obs_config, dict):
         obs_config = ObservationConfig(**obs_config)
     obs_config = obs_config or ObservationConfig()
     raw = make_raw_env(name, overrides, fast_sim=fast_sim)
     demo = _make_demonstrator(name, demonstrator, seed) if expert_labels else None
-    wrapped = ScenarioWrapper(raw, scenario, obs_config, demonstrator=demo)
+    shaped_lanes = lane_shaping > 0
+    wrapped = ScenarioWrapper(raw, scenario, obs_config, demonstrator=demo, lane_progress=shaped_lanes)
     base = GymWrapper(wrapped, categorical_action_encoding=True, **kw)
-    base.set_info_dict_reader(FactsReader(facts_spec(obs_config, expert_labels)))
-    env = TransformedEnv(base, make_transforms(collision_penalty, goal_bonus))
+    base.set_info_dict_reader(FactsReader(facts_spec(obs_config, expert_labels, lane_progress=shaped_lanes)))
+    env = TransformedEnv(base, make_transforms(collision_penalty, goal_bonus, lane_shaping))
     if seed is not None:
         env.set_seed(int(seed))
     return env

@@ -1,4 +1,5 @@
-"""TorchRL transforms of the driving envs: the collision penalty, the goal bonus, and the standard transform stack."""
+"""TorchRL transforms of the driving envs: the collision penalty, the goal bonus, the lane shaping, and the
+standard transform stack."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ from torchrl.envs import Compose, InitTracker, RewardSum, StepCounter, Transform
 ENV_REWARD_KEY = "env_reward"
 COLLISION_PENALTY_KEY = "collision_penalty"
 GOAL_BONUS_KEY = "goal_bonus"
+LANE_SHAPING_KEY = "lane_shaping"
+LANES_TO_GOAL_KEY = "lanes_to_goal"
 CRASHED_KEY = "crashed"
 ARRIVED_KEY = "arrived"
 
@@ -59,7 +62,42 @@ class CollisionPenalty(Transform):
         return observation_spec
 
 
-class GoalBonus(Transform):
+class _RewardTerm(Transform):
+    """A term added to the reward at every step and filed under its own key `term_key` [1] (under
+    "next" at every step, zeros at reset). Subclasses define `term(root, next, reward) -> [*batch, 1]`."""
+
+    term_key: str
+    term_name: str  # in error messages
+
+    def __init__(self, coef: float, reward_key: str = "reward") -> None:
+        if not coef > 0:
+            raise ValueError(f"{self.term_name} coefficient must be > 0 (leave the transform out for none), got {coef!r}")
+        super().__init__(in_keys=[reward_key], out_keys=[reward_key])
+        self.coef = float(coef)
+        self.reward_key = reward_key
+
+    def term(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase, reward: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        reward = next_tensordict.get(self.reward_key)
+        term = self.term(tensordict, next_tensordict, reward).to(reward.dtype)
+        next_tensordict.set(self.term_key, term)
+        next_tensordict.set(self.reward_key, reward + term)
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        tensordict_reset.set(self.term_key, torch.zeros((*tensordict_reset.batch_size, 1), dtype=torch.float32,
+                                                        device=tensordict_reset.device))
+        return tensordict_reset
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec[self.term_key] = Unbounded((*observation_spec.shape, 1), dtype=torch.float32,
+                                                    device=observation_spec.device)
+        return observation_spec
+
+
+class GoalBonus(_RewardTerm):
     """reward <- reward + coef on the first step of an episode where the ego has reached its goal
     (the `arrived` fact goes False -> True: the roundabout exit, the intersection's destination, the
     exit lane, the merge point passed, or a whole episode survived for the duration scenarios).
@@ -72,36 +110,55 @@ class GoalBonus(Transform):
     Writes the added term to `goal_bonus` [1] (under "next" at every step, zeros at reset).
     """
 
+    term_key, term_name = GOAL_BONUS_KEY, "goal bonus"
+
     def __init__(self, coef: float, reward_key: str = "reward", arrived_key: str = ARRIVED_KEY) -> None:
-        if not coef > 0:
-            raise ValueError(f"goal bonus coefficient must be > 0 (leave the transform out for none), got {coef!r}")
-        super().__init__(in_keys=[reward_key], out_keys=[reward_key])
-        self.coef = float(coef)
-        self.reward_key = reward_key
+        super().__init__(coef, reward_key)
         self.arrived_key = arrived_key
 
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        reward = next_tensordict.get(self.reward_key)
-        bonus = self.coef * became_true(tensordict, next_tensordict, self.arrived_key, reward.shape).to(reward.dtype)
-        next_tensordict.set(GOAL_BONUS_KEY, bonus)
-        next_tensordict.set(self.reward_key, reward + bonus)
-        return next_tensordict
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        tensordict_reset.set(GOAL_BONUS_KEY, torch.zeros((*tensordict_reset.batch_size, 1), dtype=torch.float32,
-                                                         device=tensordict_reset.device))
-        return tensordict_reset
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        observation_spec[GOAL_BONUS_KEY] = Unbounded((*observation_spec.shape, 1), dtype=torch.float32,
-                                                     device=observation_spec.device)
-        return observation_spec
+    def term(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase, reward: torch.Tensor) -> torch.Tensor:
+        return self.coef * became_true(tensordict, next_tensordict, self.arrived_key, reward.shape).to(reward.dtype)
 
 
-def make_transforms(collision_penalty: float = 1.0, goal_bonus: float = 0.0) -> Compose:
+class LaneShaping(_RewardTerm):
+    """reward <- reward + coef * (lanes_to_goal before the step - lanes_to_goal after it).
+
+    `lanes_to_goal` [1] is the env fact "lane changes the ego still needs toward its goal lane"
+    (envs/make.py ScenarioWrapper: the exit lane in exit, 0 in every other scenario, so there the
+    term is 0). Each lane change toward the exit earns coef, each one away from it costs coef.
+
+    Why: in exit, the goal bonus pays only once the ego is in the exit lane, up to six lane changes
+    from where it starts; with sampled actions PPO never got there (0 of 40 episodes,
+    results/all_scenarios_teacher/analysis/exploration.md), so the bonus was never seen. This is the
+    difference of the potential Phi(s) = -coef * lanes_to_goal(s) (potential-based shaping, Ng, Harada
+    and Russell 1999, "Policy invariance under reward transformations", ICML), undiscounted: over an
+    episode it sums to coef * (lane changes at the start - lane changes left at the end), so it
+    cannot be farmed by changing lanes back and forth. Writes the added term to `lane_shaping` [1]
+    (under "next" at every step, zeros at reset).
+    """
+
+    term_key, term_name = LANE_SHAPING_KEY, "lane shaping"
+
+    def __init__(self, coef: float, reward_key: str = "reward", lanes_key: str = LANES_TO_GOAL_KEY) -> None:
+        super().__init__(coef, reward_key)
+        self.lanes_key = lanes_key
+
+    def term(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase, reward: torch.Tensor) -> torch.Tensor:
+        after = next_tensordict.get(self.lanes_key).reshape(reward.shape)
+        before = tensordict.get(self.lanes_key, None)
+        if before is None:  # a root without the fact: nothing to compare with
+            return torch.zeros_like(after)
+        return self.coef * (before.reshape(reward.shape) - after)
+
+
+def make_transforms(collision_penalty: float = 1.0, goal_bonus: float = 0.0, lane_shaping: float = 0.0) -> Compose:
     """InitTracker, StepCounter, CollisionPenalty(collision_penalty), GoalBonus(goal_bonus) when
-    goal_bonus > 0 (without it the env's keys are as before), RewardSum (episode sum of the shaped reward)."""
+    goal_bonus > 0 and LaneShaping(lane_shaping) when lane_shaping > 0 (without them the env's keys are
+    as before), RewardSum (episode sum of the shaped reward)."""
     if not goal_bonus >= 0:
         raise ValueError(f"goal bonus must be >= 0, got {goal_bonus!r}")
-    shaping = [CollisionPenalty(collision_penalty)] + ([GoalBonus(goal_bonus)] if goal_bonus > 0 else [])
+    if not lane_shaping >= 0:
+        raise ValueError(f"lane shaping must be >= 0, got {lane_shaping!r}")
+    shaping = [CollisionPenalty(collision_penalty)] + ([GoalBonus(goal_bonus)] if goal_bonus > 0 else []) \
+        + ([LaneShaping(lane_shaping)] if lane_shaping > 0 else [])
     return Compose(InitTracker(), StepCounter(), *shaping, RewardSum())

@@ -40,7 +40,8 @@ def test_validator_reports_every_problem_at_once():
                  "loss.gamma=2: expected a discount in [0, 1]", "logger.backend='nonsense': expected csv"):
         assert part in message, message
     ppo = compose_config("ppo_finetune", ["optim.actor_lr=0", "collector.frames_per_batch=10",
-                                          "env.scenarios=[nowhere]", "env.goal_bonus=-1"])
+                                          "env.scenarios=[nowhere]", "env.goal_bonus=-1",
+                                          "env.lane_shaping=-0.5"])
     with pytest.raises(ConfigError) as info:
         validate_config(ppo, "ppo", ppo.model)
     message = str(info.value)
@@ -48,6 +49,7 @@ def test_validator_reports_every_problem_at_once():
     assert "collector.frames_per_batch=10: expected a multiple of collector.envs_per_worker=4" in message
     assert "env.scenarios: unknown scenario 'nowhere'" in message
     assert "env.goal_bonus=-1" in message and "expected a number >= 0" in message
+    assert "env.lane_shaping=-0.5: expected a number >= 0" in message
 
 
 def test_renamed_keys_in_a_loaded_config_name_the_new_key():

@@ -13,6 +13,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 from envs import SCENARIOS, get_scenario, make_env
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.make import EXIT_COMMAND_DISTANCE, ScenarioWrapper
+from envs.simulator import unwrapped_env
 from envs.observation import COMMAND_FOLLOW, COMMAND_RIGHT, ObservationConfig
 from expertad import contract
 from expertad.contract import Action
@@ -223,6 +224,44 @@ def test_goal_bonus_exactly_on_the_first_arrival_step(name):
     assert "goal_bonus" not in plain.reset().keys() and "goal_bonus" not in plain.observation_spec.keys()
     with pytest.raises(ValueError, match="goal bonus must be >= 0, got -1"):
         make_env(name, goal_bonus=-1.0)
+
+
+def test_lane_shaping_pays_each_lane_change_toward_the_exit_once():
+    """exit: lane_shaping adds coef for each lane change toward the exit lane and takes coef for each
+    one away (the fact `lanes_to_goal` counts the changes still needed); other scenarios get 0, and the
+    env's keys are unchanged without it."""
+    env = make_env("exit", seed=0, lane_shaping=0.5)
+    td = env.reset()
+    start = int(td["lanes_to_goal"].item())
+    assert start >= 3, "exit-v0 starts the ego several lanes left of the exit lane"
+    actions = [Action.LANE_RIGHT, Action.LANE_RIGHT, Action.LANE_LEFT, Action.IDLE]
+    rollout = run_actions(env, actions, td)
+    nxt = rollout["next"]
+    lanes = torch.cat([rollout["lanes_to_goal"][:1], nxt["lanes_to_goal"]]).squeeze(-1)
+    torch.testing.assert_close(lanes, torch.tensor([start, start - 1, start - 2, start - 1, start - 1], dtype=torch.float32))
+    torch.testing.assert_close(nxt["lane_shaping"].squeeze(-1), torch.tensor([0.5, 0.5, -0.5, 0.0]))
+    torch.testing.assert_close(nxt["reward"], nxt["env_reward"] + nxt["collision_penalty"] + nxt["lane_shaping"])
+    other = make_env("highway", seed=0, lane_shaping=0.5)
+    rollout = run_actions(other, [Action.LANE_RIGHT, Action.LANE_LEFT, Action.IDLE])
+    assert (rollout["next", "lane_shaping"] == 0).all() and (rollout["next", "lanes_to_goal"] == 0).all()
+    plain = make_env("exit", seed=0)
+    assert "lanes_to_goal" not in plain.reset().keys() and "lane_shaping" not in plain.observation_spec.keys()
+    with pytest.raises(InputError, match="lane_shaping must be a number >= 0, got -1"):
+        make_env("exit", lane_shaping=-1.0)
+
+
+def test_lanes_to_goal_keeps_its_count_after_the_exit_is_missed():
+    """Driving past the exit on the highway does not count as reaching the exit lane: the count the
+    ego had before the exit stays (lanes_to_exit itself reads 0 once past it)."""
+    env = make_env("exit", seed=0, lane_shaping=1.0)
+    td = env.reset()
+    start = td["lanes_to_goal"].item()
+    rollout = run_actions(env, [Action.FASTER] * 3 + [Action.IDLE] * 15, td)
+    nxt = rollout["next"]
+    assert not nxt["arrived"].any()
+    uw = unwrapped_env(env)
+    assert uw.vehicle.lane_index[0] not in ("0", "1"), "the ego is past the exit after 18 s at top speed"
+    assert (nxt["lanes_to_goal"] == start).all() and (nxt["lane_shaping"] == 0).all()
 
 
 def test_unknown_scenario_lists_valid_names():

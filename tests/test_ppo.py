@@ -514,3 +514,18 @@ def test_shutdown_collector_keeps_the_thread_count():
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)
+
+
+def test_lane_shaping_reaches_the_training_envs(tmp_path):
+    """env.lane_shaping > 0 builds every training slot with the exit lane shaping (its keys appear);
+    0 leaves the envs' keys as they were."""
+    from trainers.rl.envs import make_probe_env_fn
+
+    shaped = make_probe_env_fn(make_cfg(tmp_path / "a", "env.scenarios=[exit]", "env.lane_shaping=0.5"))()
+    plain = make_probe_env_fn(make_cfg(tmp_path / "b", "env.scenarios=[exit]"))()
+    try:
+        assert "lane_shaping" in shaped.observation_spec.keys() and "lanes_to_goal" in shaped.reset().keys()
+        assert "lane_shaping" not in plain.observation_spec.keys()
+    finally:
+        shaped.close()
+        plain.close()

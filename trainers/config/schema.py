@@ -148,6 +148,7 @@ class PPOEnvConfig:
     scenarios: Any = field(default_factory=lambda: ["highway"])  # a name or a list: env k drives scenarios[k % n]
     collision_penalty: float = 1.0  # added (as -coefficient) to the reward on the crash step
     goal_bonus: float = 0.0  # added to the reward on the step the goal is first reached (envs.transforms.GoalBonus)
+    lane_shaping: float = 0.0  # reward per lane change toward the exit lane, minus as much away (envs.transforms.LaneShaping)
     # the demonstrator kind (envs.demonstrator.DEMONSTRATOR_KINDS) that labels every visited state
     # for the teacher term (loss.teacher_coeff > 0); "teacher" runs the search in 4 scenarios (~0.5 s a decision)
     teacher: str = "rule"

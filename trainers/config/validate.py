@@ -240,6 +240,7 @@ def _ppo(c: _Checker, model_cfg: Mapping[str, Any] | None) -> None:
     c.need("loss.loss_critic_type", ((lambda v: v in ("l1", "l2", "smooth_l1")), "one of l1, l2, smooth_l1"))
     c.need("env.collision_penalty", num_at_least(0))
     c.need("env.goal_bonus", num_at_least(0))
+    c.need("env.lane_shaping", num_at_least(0))
     c.need("logger.eval_interval_frames", ((lambda v: is_int(v) and v >= 0), "an integer >= 0 (0 disables)"))
     c.need("logger.eval_episodes", int_at_least(1))
     c.need("checkpoint.interval_frames", int_at_least(1))

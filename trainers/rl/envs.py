@@ -45,6 +45,9 @@ def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None) -> list[Callable[
     goal_bonus = float(cfg.env.get("goal_bonus", 0.0))
     # only the arguments a run uses, so a factory without them still works
     extra: dict[str, Any] = {"goal_bonus": goal_bonus} if goal_bonus > 0 else {}
+    lane_shaping = float(cfg.env.get("lane_shaping", 0.0))
+    if lane_shaping > 0:
+        extra["lane_shaping"] = lane_shaping
     if float(cfg.loss.get("teacher_coeff", 0.0)) > 0:  # the teacher term: label every visited state
         extra.update(expert_labels=True, demonstrator=str(cfg.env.get("teacher", "rule")))
     return [

@@ -77,7 +77,7 @@ def evaluate_checkpoint(path: Path, label: str, cfg) -> dict[str, Any]:
 def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) -> dict[str, Any]:
     """Run (or resume) a fine-tune; returns a summary dict. `env_factory(scenario, seed=...,
     collision_penalty=..., overrides=...)` replaces envs.make.env_factory (tests); it is also given
-    `goal_bonus=...` when `env.goal_bonus` > 0."""
+    `goal_bonus=...` when `env.goal_bonus` > 0 and `lane_shaping=...` when `env.lane_shaping` > 0."""
     # ---------------------------------------------------------------- config, before any env
     source, source_tensors, source_meta, model_cfg = _resolve_model_source(cfg)
     validate_config(cfg, "ppo", model_cfg)
