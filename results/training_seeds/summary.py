@@ -1,26 +1,37 @@
 """Collision % per scenario of one recipe trained on several seeds, with the mean and the standard
 deviation over the seeds (the spread that a single training run hides):
 
-    python results/training_seeds/summary.py
+    python results/training_seeds/summary.py            # eb2: the labels before the exit / intersection search changes
+    python results/training_seeds/summary.py v2         # v2: the same recipe on the re-collected exit / intersection sets
 """
 import json
 import statistics
+import sys
 from pathlib import Path
 
 HERE = Path(__file__).parent
 EB = HERE.parent / "emergency_brake_speeds"
-# stage -> [(seed, file, label)]
-RUNS = {
+V2 = HERE / "v2"
+# recipe -> stage -> [(seed, file, label)]
+RUNS = {}
+RUNS["eb2"] = {
     "BC": [(s, f, f"expert-ads-eb2-s{s}:bc") for s, f in ((1, EB / "eval_bc.json"), (2, HERE / "eval_s2.json"), (3, HERE / "eval_s3.json"))],
     "BC + DAgger": [(s, f, f"expert-ads-eb2-s{s}:bc+dagger") for s, f in ((1, EB / "eval_bc.json"), (2, HERE / "eval_s2.json"), (3, HERE / "eval_s3.json"))],
     # PPO with seed=S from BC seed S (seed 1: the run of results/emergency_brake_speeds with seed=1)
     "BC + DAgger + PPO": [(1, EB / "eval_ppo_seed1.json", "expert-ads-eb2-s1:bc+dagger+ppo-seed1")]
     + [(s, HERE / f"eval_ppo_s{s}.json", f"expert-ads-eb2-s{s}:bc+dagger+ppo") for s in (2, 3)],
 }
+RUNS["v2"] = {
+    "BC": [(s, V2 / f"eval_s{s}.json", f"expert-ads-v2-s{s}:bc") for s in (1, 2, 3)],
+    "BC + DAgger": [(s, V2 / f"eval_s{s}.json", f"expert-ads-v2-s{s}:bc+dagger") for s in (1, 2, 3)],
+    "BC + DAgger + PPO": [(s, V2 / f"eval_ppo_s{s}.json", f"expert-ads-v2-s{s}:bc+dagger+ppo") for s in (1, 2, 3)],
+}
 
 
-def main() -> None:
-    for stage, runs in RUNS.items():
+def main(recipe: str = "eb2") -> None:
+    if recipe not in RUNS:
+        raise SystemExit(f"unknown recipe {recipe!r}; expected one of {', '.join(RUNS)}")
+    for stage, runs in RUNS[recipe].items():
         results = []
         for seed, path, label in runs:
             if path.exists():
@@ -41,4 +52,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(*sys.argv[1:2])
