@@ -78,8 +78,12 @@ def _config(target_speeds: list[float] | None = None, **keys: Any) -> dict[str, 
 SCENARIOS: dict[str, Scenario] = {scenario.name: scenario for scenario in (
     Scenario("highway", "highway-fast-v0", _config(duration=30), skill="overtake", goal_kind="duration",
              goal="drive 30 s in traffic without crashing, fast and keeping right"),
+    # Set speeds down to 10 m/s: dense traffic jams below highway-env's lowest default set speed of 20 m/s
+    # (nearby traffic at 18.6 m/s median, 15.7 at the 10th percentile), so with [20, 25, 30] the ego could only
+    # weave or crash: the teacher collided in 100 % of 20 episodes on 2 lanes and 30 % on 3 (seeds 3000..;
+    # results/teacher/robust_hd). Evenly spaced (envs.make.check_target_speeds); until 2026-12-21 [20, 25, 30].
     Scenario("highway-dense", "highway-fast-v0",
-             _config(duration=30, lanes_count=4, vehicles_count=30, vehicles_density=1.5),
+             _config([10, 15, 20, 25, 30], duration=30, lanes_count=4, vehicles_count=30, vehicles_density=1.5),
              skill="overtake", goal_kind="duration", goal="drive 30 s in dense 4-lane traffic without crashing"),
     # merge-v0 terminates the episode once the ego is past x = 370 m (the end of the merge section)
     Scenario("merge", "merge-v0", _config(simulation_frequency=5, duration=20), skill="merge", goal_kind="pass",
