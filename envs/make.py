@@ -331,6 +331,7 @@ class ScenarioWrapper(gym.Wrapper):
         self._route_index = 0
         self._progress = 0.0
         self._reached = False
+        self._lanes_to_goal = 0  # (re)computed by _finish from this episode's start
         self._route_start = 0.0
         if self.scenario.goal_kind == "arrival":
             # measure from where the ego starts, so that every episode starts at progress 0
