@@ -315,9 +315,10 @@ class ScenarioWrapper(gym.Wrapper):
 
     def _update_lanes_to_goal(self, env: Any, arrived: bool) -> int:
         """Lane changes the ego still needs toward its goal lane: in exit the lanes between its target
-        lane and the exit lane (0 once there), in every other scenario 0. After the ego has passed
-        the exit on the highway the count keeps its last value: missing the exit is not reaching it."""
-        if self.scenario.goal_kind != "exit" or arrived or in_exit_lane(env):
+        lane and the exit lane (0 once there: `arrived` is exit's goal test, in_exit_lane), in every
+        other scenario 0. After the ego has passed the exit on the highway the count keeps its last
+        value: missing the exit is not reaching it."""
+        if self.scenario.goal_kind != "exit" or arrived:
             self._lanes_to_goal = 0
         elif env.vehicle.target_lane_index[0] in ("0", "1"):  # before the exit
             self._lanes_to_goal = lanes_to_exit(env)
