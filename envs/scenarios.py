@@ -38,7 +38,7 @@ class Scenario:
     config:      highway-env config applied on top of the id's defaults.
     skill:       skill group (one of SKILL_GROUPS), for per-group metrics (paper Table 2).
     goal:        what success means, in words.
-    goal_kind:   what the episode facts `arrived` / `route_progress` (envs/make.py) measure:
+    goal_kind:   what the episode facts `arrived` / `route_progress` (envs/scenario_wrapper.py) measure:
                  "duration": survive the whole episode (`arrived` once truncated at `duration` without a
                      crash; progress = time / duration);
                  "arrival": reach the destination of the ego's planned route (progress along the route);

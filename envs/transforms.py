@@ -124,7 +124,7 @@ class LaneShaping(_RewardTerm):
     """reward <- reward + coef * (lanes_to_goal before the step - lanes_to_goal after it).
 
     `lanes_to_goal` [1] is the env fact "lane changes the ego still needs toward its goal lane"
-    (envs/make.py ScenarioWrapper: the exit lane in exit, 0 in every other scenario, so there the
+    (envs/scenario_wrapper.py ScenarioWrapper: the exit lane in exit, 0 in every other scenario, so there the
     term is 0). Each lane change toward the exit earns coef, each one away from it costs coef.
 
     Why: in exit, the goal bonus pays only once the ego is in the exit lane, up to six lane changes

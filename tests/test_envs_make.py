@@ -12,7 +12,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 
 from envs import SCENARIOS, get_scenario, make_env
 from envs.demonstrator_policy import DemonstratorPolicy
-from envs.make import EXIT_COMMAND_DISTANCE, ScenarioWrapper
+from envs.scenario_wrapper import EXIT_COMMAND_DISTANCE, ScenarioWrapper
 from envs.simulator import unwrapped_env
 from envs.observation import COMMAND_FOLLOW, COMMAND_RIGHT, ObservationConfig
 from expertad import contract
