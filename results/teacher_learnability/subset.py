@@ -1,6 +1,7 @@
 """One scenario's episodes of a dataset, written as a dataset of their own (BC targets recomputed):
 
     python results/teacher_learnability/subset.py data/all8_teacher_g100 highway-dense data/hd_search_s0
+    python results/teacher_learnability/subset.py data/exit_v2_s0 exit data/exit_old_s0 33   # the first 33 only
 
 The manifest keeps the source's fields for that scenario (definition, seeds, who labelled it, search
 parameters) and names the source, so BC's stale-scenario check reads it as it read the source.
@@ -12,9 +13,11 @@ from envs.dataset import load_dataset, read_manifest, write_dataset
 TARGETS = ("future_ego", "future_ego_mask", "future_agents", "future_agents_mask", "episode")
 
 
-def main(src: str, scenario: str, out: str) -> None:
+def main(src: str, scenario: str, out: str, first: str | None = None) -> None:
     manifest = read_manifest(src)
     picked = [e["episode"] for e in manifest["episode_index"] if e["scenario"] == scenario]
+    if first is not None:
+        picked = picked[:int(first)]
     if not picked:
         raise SystemExit(f"{src} has no {scenario!r} episodes")
     data = load_dataset(src, val_fraction=0.0).train
@@ -31,4 +34,4 @@ def main(src: str, scenario: str, out: str) -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:4])
+    main(*sys.argv[1:5])

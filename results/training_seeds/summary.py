@@ -3,6 +3,7 @@ deviation over the seeds (the spread that a single training run hides):
 
     python results/training_seeds/summary.py            # eb2: the labels before the exit / intersection search changes
     python results/training_seeds/summary.py v2         # v2: the same recipe on the re-collected exit / intersection sets
+    python results/training_seeds/summary.py v3         # v3: + highway-dense with set speeds down to 10 m/s
 """
 import json
 import statistics
@@ -12,6 +13,7 @@ from pathlib import Path
 HERE = Path(__file__).parent
 EB = HERE.parent / "emergency_brake_speeds"
 V2 = HERE / "v2"
+V3 = HERE / "v3"
 # recipe -> stage -> [(seed, file, label)]
 RUNS = {}
 RUNS["eb2"] = {
@@ -25,6 +27,10 @@ RUNS["v2"] = {
     "BC": [(s, V2 / f"eval_s{s}.json", f"expert-ads-v2-s{s}:bc") for s in (1, 2, 3)],
     "BC + DAgger": [(s, V2 / f"eval_s{s}.json", f"expert-ads-v2-s{s}:bc+dagger") for s in (1, 2, 3)],
     "BC + DAgger + PPO": [(s, V2 / f"eval_ppo_s{s}.json", f"expert-ads-v2-s{s}:bc+dagger+ppo") for s in (1, 2, 3)],
+}
+RUNS["v3"] = {
+    "BC": [(s, V3 / f"eval_s{s}.json", f"expert-ads-v3-s{s}:bc") for s in (1, 2, 3)],
+    "BC + DAgger": [(s, V3 / f"eval_s{s}.json", f"expert-ads-v3-s{s}:bc+dagger") for s in (1, 2, 3)],
 }
 
 
