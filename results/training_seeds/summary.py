@@ -31,6 +31,7 @@ RUNS["v2"] = {
 RUNS["v3"] = {
     "BC": [(s, V3 / f"eval_s{s}.json", f"expert-ads-v3-s{s}:bc") for s in (1, 2, 3)],
     "BC + DAgger": [(s, V3 / f"eval_s{s}.json", f"expert-ads-v3-s{s}:bc+dagger") for s in (1, 2, 3)],
+    "BC + DAgger + PPO": [(s, V3 / f"eval_ppo_s{s}.json", f"expert-ads-v3-s{s}:bc+dagger+ppo") for s in (1, 2, 3)],
 }
 
 
