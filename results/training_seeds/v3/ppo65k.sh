@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Seed 1's PPO continued from its 32 768-frame last.pt to 65 536 frames (a copy of the run folder; resume=true),
+# Seed S (default 1): its PPO continued from its 32 768-frame last.pt to 65 536 frames (a copy of the run folder; resume=true),
 # frozen worktree /work/wt_v3, then the test evaluation.
 cd /work/wt_v3 && . /work/main/.venv/bin/activate
 export PYTHONPATH=/work/wt_v3
-R=/work/main/runs/v3; S=1
+R=/work/main/runs/v3; S=${1:-1}
 date +%s > $R/ppo65k_s$S.start
 python trainers/ppo_finetune.py recipe=ppo_all_scenarios_teacher train.total_frames=65536 seed=$S num_threads=1 resume=true \
   init=$R/expert-ads-s$S/checkpoints/best.pt run_dir=$R/expert-ads-s$S-ppo65k logger.progress_bar=false > $R/ppo65k_s$S.log 2>&1
