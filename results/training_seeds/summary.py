@@ -12,8 +12,6 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 EB = HERE.parent / "emergency_brake_speeds"
-V2 = HERE / "v2"
-V3 = HERE / "v3"
 # recipe -> stage -> [(seed, file, label)]
 RUNS = {}
 RUNS["eb2"] = {
@@ -23,16 +21,18 @@ RUNS["eb2"] = {
     "BC + DAgger + PPO": [(1, EB / "eval_ppo_seed1.json", "expert-ads-eb2-s1:bc+dagger+ppo-seed1")]
     + [(s, HERE / f"eval_ppo_s{s}.json", f"expert-ads-eb2-s{s}:bc+dagger+ppo") for s in (2, 3)],
 }
-RUNS["v2"] = {
-    "BC": [(s, V2 / f"eval_s{s}.json", f"expert-ads-v2-s{s}:bc") for s in (1, 2, 3)],
-    "BC + DAgger": [(s, V2 / f"eval_s{s}.json", f"expert-ads-v2-s{s}:bc+dagger") for s in (1, 2, 3)],
-    "BC + DAgger + PPO": [(s, V2 / f"eval_ppo_s{s}.json", f"expert-ads-v2-s{s}:bc+dagger+ppo") for s in (1, 2, 3)],
-}
-RUNS["v3"] = {
-    "BC": [(s, V3 / f"eval_s{s}.json", f"expert-ads-v3-s{s}:bc") for s in (1, 2, 3)],
-    "BC + DAgger": [(s, V3 / f"eval_s{s}.json", f"expert-ads-v3-s{s}:bc+dagger") for s in (1, 2, 3)],
-    "BC + DAgger + PPO": [(s, V3 / f"eval_ppo_s{s}.json", f"expert-ads-v3-s{s}:bc+dagger+ppo") for s in (1, 2, 3)],
-}
+
+
+def _same_recipe(tag: str, folder: Path) -> dict:
+    """A later run of the recipe: eval_sS.json (BC, BC + DAgger) and eval_ppo_sS.json in `folder`, seeds 1-3."""
+    def stage(file: str, suffix: str) -> list:
+        return [(s, folder / file.format(s=s), f"expert-ads-{tag}-s{s}:{suffix}") for s in (1, 2, 3)]
+    return {"BC": stage("eval_s{s}.json", "bc"), "BC + DAgger": stage("eval_s{s}.json", "bc+dagger"),
+            "BC + DAgger + PPO": stage("eval_ppo_s{s}.json", "bc+dagger+ppo")}
+
+
+RUNS["v2"] = _same_recipe("v2", HERE / "v2")
+RUNS["v3"] = _same_recipe("v3", HERE / "v3")
 
 
 def main(recipe: str = "eb2") -> None:
