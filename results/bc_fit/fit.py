@@ -26,7 +26,7 @@ for ck in ckpts:
     actor, _critic, meta = load_policy(ck)
     model = model_of(actor).eval()
     shapes = obs_shapes_of_config(model_config(meta["model_cfg"]))
-    hits = defaultdict(lambda: [0, 0])  # (scenario, part) -> [correct, total]
+    hits = defaultdict(lambda: [0, 0])  # (scenario or "all", part) -> [correct, total]
     for folder in folders:
         loaded = load_dataset(folder, expected_shapes=dict(shapes), val_fraction=0.15, seed=seed)
         scen_of = {e["episode"]: e["scenario"] for e in loaded.manifest["episode_index"]}
@@ -42,18 +42,18 @@ for ck in ckpts:
                     s = scen_of[ep]
                     if s in stale:
                         continue
-                    hits[(s, part)][0] += ok
-                    hits[(s, part)][1] += 1
+                    for key in ((s, part), ("all", part)):
+                        hits[key][0] += ok
+                        hits[key][1] += 1
     results[ck] = hits
-scens = sorted({s for h in results.values() for s, _ in h})
-print("| scenario | " + " | ".join(f"{c.split('/')[-3]}/{c.split('/')[-1]} train | val" for c in ckpts) + " |")
+scens = sorted({s for h in results.values() for s, _ in h} - {"all"})
+print("| scenario | " + " | ".join(f"{c} train | val" for c in ckpts) + " |")
 print("| --- |" + " --- | --- |" * len(ckpts))
 for s in scens + ["all"]:
     row = []
     for ck in ckpts:
         h = results[ck]
         for part in ("train", "val"):
-            c, n = (sum(v[0] for (k, p), v in h.items() if p == part), sum(v[1] for (k, p), v in h.items() if p == part)) \
-                if s == "all" else h[(s, part)]
+            c, n = h[(s, part)]
             row.append(f"{100 * c / max(n, 1):.1f} ({n})")
     print(f"| {s} | " + " | ".join(row) + " |")

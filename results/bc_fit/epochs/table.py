@@ -18,5 +18,5 @@ for name in scenarios + ["overall"]:
         r = pol["overall"] if name == "overall" else pol["scenarios"][name]
         cells.append(f"{100 * r['collision_rate']:.1f}" if name == "overall" else f"{100 * r['collision_rate']:.0f}")
     print(f"| {'**overall**' if name == 'overall' else name} | " + " | ".join(cells) + " |")
-ds = [f"{pol['overall'].get('driving_score', pol['overall'].get('ds', float('nan'))):.3f}" for _, pol in cols]
+ds = [f"{pol['overall']['driving_score']:.3f}" for _, pol in cols]
 print("| DS overall | " + " | ".join(ds) + " |")
