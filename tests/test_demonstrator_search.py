@@ -146,3 +146,30 @@ def test_exit_plans_that_change_lanes_earlier_are_worth_more_with_lane_urgency()
     child = urgent._child(_Plan(u, 0.0, None, lane_debt=3.0), int(Action.LANE_RIGHT))
     assert child.lane_debt == pytest.approx(3.0 + lanes_to_exit(child.sim))
     assert lanes_to_exit(child.sim) == lanes - 1
+
+
+@pytest.mark.parametrize("scenario, tolerance", [("highway-dense", 1000.0), ("roundabout", 10.0)])
+def test_early_accept_decides_as_the_full_search(scenario, tolerance):
+    """`act` stops searching once the rule driver's plan is within the tolerance of `value_bound`; its
+    decisions are those of the full search (every first action searched) at every state of an episode,
+    and with a large tolerance most decisions are taken early."""
+    params = SearchParams(depth=2, beam=1, fallback=1, tolerance=tolerance)
+    env = make_raw_env(scenario)
+    env.reset(seed=7)
+    u = env.unwrapped
+    demo = SearchDemonstrator(scenario, seed=0, params=params)
+    reference = SearchDemonstrator(scenario, seed=0, params=params)  # a second rule driver, called alike
+    for _ in range(4):
+        action = demo.act(u)
+        default = int(reference.rule.act(u))
+        values = reference.search(u)
+        assert max(values.values()) <= reference.value_bound(u)
+        keep = values.get(default, -math.inf) >= max(values.values()) - tolerance
+        assert action == (default if keep else max(values, key=lambda a: values[a]))
+        _obs, _r, done, truncated, _info = env.step(action)
+        if done or truncated:
+            break
+    if tolerance > 100:
+        assert demo.accepted_early >= 1
+    else:
+        assert demo.accepted_early == 0  # 10 m below a bound of hundreds of metres: never early

@@ -61,6 +61,7 @@ class SearchDemonstrator:
         self.seed = seed
         self.overruled = 0  # decisions where the search took another action than the rule driver
         self.decisions = 0
+        self.accepted_early = 0  # decisions kept without searching the other first actions (`act`)
 
     def reset(self) -> None:
         self.rule.reset()
@@ -154,34 +155,59 @@ class SearchDemonstrator:
             kept.extend(rest[: k - len(kept)])
         return kept
 
-    def search(self, env: Any) -> dict[int, float]:
-        """The value of the best plan found for each available first action."""
+    def _first_action_value(self, root: _Plan, first: int) -> float:
+        """The value of the best plan found that starts with `first`."""
         p = self.params
+        beam = self._select([self._child(root, first)], 1)
+        for _depth in range(1, p.depth):
+            children = []
+            for plan in beam:
+                if plan.crash_time is not None:
+                    children.append(plan)  # a crash ends the plan: keep it as it is
+                    continue
+                for action in plan.sim.action_type.get_available_actions():
+                    children.append(self._child(plan, action))
+            beam = self._select(children, p.beam)
+        return max(plan.value for plan in beam)
+
+    def search(self, env: Any, first_actions: list[int] | None = None) -> dict[int, float]:
+        """The value of the best plan found for each of `first_actions` (default: every available action).
+        Every copy draws from its own fixed-seed generator, so a value does not depend on which others
+        were searched, or in which order."""
         root = _Plan(env, 0.0, None)
-        best: dict[int, float] = {}
-        for first in env.action_type.get_available_actions():
-            beam = self._select([self._child(root, first)], 1)
-            for _depth in range(1, p.depth):
-                children = []
-                for plan in beam:
-                    if plan.crash_time is not None:
-                        children.append(plan)  # a crash ends the plan: keep it as it is
-                        continue
-                    for action in plan.sim.action_type.get_available_actions():
-                        children.append(self._child(plan, action))
-                beam = self._select(children, p.beam)
-            best[int(first)] = max(plan.value for plan in beam)
-        return best
+        if first_actions is None:
+            first_actions = env.action_type.get_available_actions()
+        return {int(first): self._first_action_value(root, first) for first in first_actions}
+
+    def value_bound(self, env: Any) -> float:
+        """An upper bound of every plan's value from `env`'s state [m-equivalent]: twice the distance
+        the ego could drive in `depth` decisions at the highest of its speed, its top set speed and
+        highway-env's speed limit (the ego's speed controller only approaches its set speed, and the
+        limit only brakes), plus the goal bonus."""
+        ego = env.vehicle
+        top_speed = max(float(ego.speed), float(type(ego).MAX_SPEED), float(max(getattr(ego, "target_speeds", [0.0]))))
+        seconds = self.params.depth / float(env.config["policy_frequency"])
+        return 2.0 * top_speed * seconds + max(self.params.goal_bonus, 0.0)
 
     def act(self, env_unwrapped: Any) -> int:
         env = env_unwrapped
         if (trivial := nothing_to_decide(env)) is not None:
             return trivial
-        default = self.rule.act(env)
-        values = self.search(env)
+        default = int(self.rule.act(env))
         self.decisions += 1
+        available = [int(a) for a in env.action_type.get_available_actions()]
+        values: dict[int, float] = {}
+        if default in available:
+            values = self.search(env, [default])
+            # No plan can beat the rule driver's by more than the tolerance: the full search would keep
+            # it too, so the other first actions need not be searched (with a large tolerance, as in
+            # highway-dense, that is most decisions; the decision is the same either way).
+            if values[default] >= self.value_bound(env) - self.params.tolerance:
+                self.accepted_early += 1
+                return default
+        values |= self.search(env, [a for a in available if a != default])
         top = max(values.values())
-        if values.get(int(default), -math.inf) >= top - self.params.tolerance:
+        if values.get(default, -math.inf) >= top - self.params.tolerance:
             return default
         self.overruled += 1
         return max(values, key=lambda a: values[a])
