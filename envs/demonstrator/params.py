@@ -82,7 +82,12 @@ class SearchParams:
 
 
 SCENARIO_SEARCH_PARAMS: dict[str, SearchParams] = {
-    "highway-dense": SearchParams(),
+    # The rule driver's action stands unless every plan that starts with it crashes or drives into a
+    # dead end (plans of 3 decisions differ in progress by under 100 m): with 10 m the search
+    # overruled it at 40 % of the decisions, labels its students could not predict from what they
+    # see (53-57 % held-out accuracy); with 1000 m at 1 in 1 500, and no crash in 50 held-out
+    # episodes either way (results/teacher/hd_rule_where_safe).
+    "highway-dense": SearchParams(tolerance=1000.0),
     "roundabout": SearchParams(),
     # The rule driver's gap acceptance waits longer than it must, and a 13 s episode has no time to
     # spare (~110 m at a 9 m/s top set speed): its action stands only within 3 m of the best plan
