@@ -18,6 +18,10 @@ only where no other plan is left (`_select`). The first action of the best plan
 is taken, unless the rule driver's action is within `tolerance` of it: then the rule driver's (its
 style, keep-right and gap choice, is kept wherever the search does not find it clearly worse).
 
+The rule driver's action is searched first; when its best plan is within `tolerance` of `value_bound`
+(no plan from this state can be worth more), the others are not searched: the decision is the same,
+and with highway-dense's 1000 m tolerance most decisions cost one first action's plans instead of five.
+
 Cost: 40-120 one-decision simulator copies per decision, with their fallbacks; docs/demonstrator.md has the
 measured cost per scenario (a median of 1.0-1.8 s per decision on a shared 2-core machine).
 """
