@@ -72,6 +72,7 @@ def test_a_plan_into_a_stopped_car_is_valued_as_a_crash():
     demo.rule = HoldLane()
     assert demo.act(u) in (Action.LANE_LEFT, Action.LANE_RIGHT)
     assert demo.overruled == 1 and demo.decisions == 1
+    assert demo.rule_action == Action.IDLE  # what the overrule replaced
 
 
 def test_keeps_the_rule_action_when_it_is_as_good():

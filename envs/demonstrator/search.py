@@ -66,6 +66,7 @@ class SearchDemonstrator:
         self.overruled = 0  # decisions where the search took another action than the rule driver
         self.decisions = 0
         self.accepted_early = 0  # decisions kept without searching the other first actions (`act`)
+        self.rule_action: int | None = None
 
     def reset(self) -> None:
         self.rule.reset()
@@ -198,6 +199,7 @@ class SearchDemonstrator:
         if (trivial := nothing_to_decide(env)) is not None:
             return trivial
         default = int(self.rule.act(env))
+        self.rule_action = default  # the rule driver's action at the last decision (what an overrule replaced)
         self.decisions += 1
         available = [int(a) for a in env.action_type.get_available_actions()]
         values: dict[int, float] = {}
