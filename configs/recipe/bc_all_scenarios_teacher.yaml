@@ -9,7 +9,9 @@
 # "data.path=[data/all8_teacher_g100,data/all8_teacher_g100_s2000]": 44-50 % collisions after DAgger, against 54-64 %.
 # Sets collected before 2026-12-20 hold emergency-brake episodes of its old set speeds: BC refuses them;
 # re-collect emergency-brake into its own folder and add data.drop_stale_scenarios=true
-# (results/emergency_brake_speeds, "Commands").
+# (results/emergency_brake_speeds, "Commands"). Sets collected before 2026-12-21 hold highway-dense
+# episodes of the 10 m search (now rule where safe): the same, e.g. expertad-collect --scenario
+# highway-dense --episodes 33 --seed 0 --out data/hd_rws_s0 (results/hd_rule_where_safe_students).
 data:
   path: null              # the dataset below, collected by the first run that needs it, then reused
   default:
