@@ -165,8 +165,7 @@ def test_early_accept_decides_as_the_full_search(scenario, tolerance):
         default = int(reference.rule.act(u))
         values = reference.search(u)
         assert max(values.values()) <= reference.value_bound(u)
-        keep = values.get(default, -math.inf) >= max(values.values()) - tolerance
-        assert action == (default if keep else max(values, key=lambda a: values[a]))
+        assert action == reference.decide(default, values)[0]
         _obs, _r, done, truncated, _info = env.step(action)
         if done or truncated:
             break
@@ -174,3 +173,11 @@ def test_early_accept_decides_as_the_full_search(scenario, tolerance):
         assert demo.accepted_early >= 1
     else:
         assert demo.accepted_early == 0  # 10 m below a bound of hundreds of metres: never early
+
+
+def test_decide_keeps_the_rule_action_within_the_tolerance():
+    demo = SearchDemonstrator("highway", seed=0, params=SearchParams(tolerance=10.0))
+    idle, faster = int(Action.IDLE), int(Action.FASTER)
+    assert demo.decide(idle, {idle: 100.0, faster: 109.0}) == (idle, False)
+    assert demo.decide(idle, {idle: 100.0, faster: 111.0}) == (faster, True)
+    assert demo.decide(idle, {faster: 5.0}) == (faster, True)  # the rule driver's action unavailable

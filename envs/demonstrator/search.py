@@ -194,6 +194,14 @@ class SearchDemonstrator:
         seconds = self.params.depth / float(env.config["policy_frequency"])
         return 2.0 * top_speed * seconds + max(self.params.goal_bonus, 0.0)
 
+    def decide(self, default: int, values: dict[int, float]) -> tuple[int, bool]:
+        """The full search's decision from the values of the first actions searched: the rule driver's
+        action `default` when its best plan is within `tolerance` of the best one, else the first action
+        of the best plan; and whether that overrules the rule driver."""
+        if values.get(default, -math.inf) >= max(values.values()) - self.params.tolerance:
+            return default, False
+        return max(values, key=lambda a: values[a]), True
+
     def act(self, env_unwrapped: Any) -> int:
         env = env_unwrapped
         if (trivial := nothing_to_decide(env)) is not None:
@@ -212,8 +220,6 @@ class SearchDemonstrator:
                 self.accepted_early += 1
                 return default
         values |= self.search(env, [a for a in available if a != default])
-        top = max(values.values())
-        if values.get(default, -math.inf) >= top - self.params.tolerance:
-            return default
-        self.overruled += 1
-        return max(values, key=lambda a: values[a])
+        action, overruled = self.decide(default, values)
+        self.overruled += int(overruled)
+        return action

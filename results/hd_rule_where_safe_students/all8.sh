@@ -7,7 +7,7 @@ S=$1; WORKERS=${2:-1}
 cd /work/wt_s5 && . /work/main/.venv/bin/activate
 export PYTHONPATH=/work/wt_s5
 R=/work/main/runs/hdrws
-DATA="data.path=[data/all8_teacher_g100,data/all8_teacher_g100_s2000,data/eb_v2_s0,data/eb_v2_s2000,data/intersection_v2_s0,data/intersection_v2_s2000,data/exit_v2_s0,data/exit_v2_s2000,data/hd_rws_s0,data/hd_rws_s2000]"
+. /work/main/results/hd_rule_where_safe_students/data.sh
 if [ ! -f $R/all8_s$S.end ]; then
   date +%s > $R/all8_s$S.start
   python trainers/bc.py recipe=bc_all_scenarios_teacher model=expert seed=$S "$DATA" data.drop_stale_scenarios=true \

@@ -7,7 +7,7 @@ times `act` (the rule driver's first action searched first, the others only if a
 more than the tolerance) and, on the same state, the full search (`search`: every first action), and
 checks that the full search would have decided the same. Prints the medians and their ratio.
 """
-import math, statistics, sys, time
+import statistics, sys, time
 from envs.make import make_raw_env
 from envs.demonstrator import SearchDemonstrator
 
@@ -24,8 +24,7 @@ for seed in range(first, first + episodes):
         t0 = time.perf_counter(); action = demo.act(u); t1 = time.perf_counter()
         default = int(reference.rule.act(u)); values = reference.search(u); t2 = time.perf_counter()
         early.append(t1 - t0); full.append(t2 - t1)
-        keep = values.get(default, -math.inf) >= max(values.values()) - reference.params.tolerance
-        same += int(action == (default if keep else max(values, key=lambda a: values[a])))
+        same += int(action == reference.decide(default, values)[0])
         _o, _r, term, trunc, _i = env.step(action)
         done = term or trunc
     env.close()
