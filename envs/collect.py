@@ -209,7 +209,12 @@ def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
             stale.append(name)
             continue
         now = json.loads(json.dumps(driver_params(name)))
-        then = recorded.get(name) if recorded is not None else {**now, **PARAMS_BEFORE_RECORDING}
+        if recorded is not None and name not in recorded:
+            stale.append(name)
+            continue
+        # a parameter the manifest does not record (all of them, before 2026-12-20) drove as
+        # PARAMS_BEFORE_RECORDING says
+        then = {**now, **PARAMS_BEFORE_RECORDING, **(recorded[name] if recorded is not None else {})}
         if then != now:
             stale.append(name)
             continue

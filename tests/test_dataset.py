@@ -286,6 +286,14 @@ def test_stale_scenarios_compare_config_and_driver_parameters(monkeypatch):
     unrecorded = {"scenarios": fresh["scenarios"]}  # written before the manifests recorded the parameters
     expected = sorted(n for n in names if SCENARIO_PARAMS[n].speed_choice != "threshold")
     assert expected == ["highway"] and stale_scenarios(unrecorded) == expected
+    # a parameter added after the manifest was written reads as PARAMS_BEFORE_RECORDING (idle_above_top_speed
+    # False): stale only where today's value differs (intersection), not everywhere
+    names = ["highway", "intersection"]
+    older = {"scenarios": {n: scenario_definition(n) for n in names},
+             "driver_params": {n: {k: v for k, v in driver_params(n).items() if k != "idle_above_top_speed"} for n in names}}
+    assert stale_scenarios(older) == ["intersection"]
+    del older["driver_params"]["highway"]  # a scenario the record leaves out
+    assert stale_scenarios(older) == ["highway", "intersection"]
 
 
 def test_stale_scenarios_compare_the_search_parameters_where_the_search_labelled(monkeypatch):

@@ -125,3 +125,51 @@ def test_faster_only_where_the_next_set_speed_is_sustainable(choice, first):
     env.close()
     with pytest.raises(ValueError, match="speed_choice='smooth': expected one of threshold, sustainable"):
         DriverParams(speed_choice="smooth")
+
+
+@pytest.mark.parametrize("idle_above_top_speed, first", [(False, 4), (True, 1)])  # SLOWER, IDLE
+def test_above_the_top_set_speed_idle_is_enough(idle_above_top_speed, first):
+    """intersection-v0's ego starts at 10 m/s, above its top set speed (9 m/s), on a free road (seed 0):
+    IDM toward 9 m/s brakes by 1.6 m/s2 (below slower_threshold, so SLOWER: 4.5 m/s); with
+    idle_above_top_speed IDM's free-road target is the ego's own speed, and IDLE (9 m/s) comes first."""
+    import dataclasses
+
+    from envs.demonstrator import RuleDemonstrator
+    from envs.demonstrator.params import SCENARIO_PARAMS
+
+    env = make_raw_env("intersection")
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert u.vehicle.speed > u.vehicle.target_speeds[-1] and u.vehicle.speed_index == len(u.vehicle.target_speeds) - 1
+    params = dataclasses.replace(SCENARIO_PARAMS["intersection"], idle_above_top_speed=idle_above_top_speed)
+    demo = RuleDemonstrator("intersection", seed=0, params=params)
+    assert demo._proposals(u, list(u.action_type.get_available_actions()))[0] == first
+    env.close()
+    assert SCENARIO_PARAMS["intersection"].idle_above_top_speed  # the teacher's setting
+
+
+@pytest.mark.parametrize("lead_speed, closing_time, first", [(25.0, 0.0, 4), (25.0, 4.0, 1), (15.0, 4.0, 4)])
+def test_slower_only_where_the_leader_is_caught_up_with(lead_speed, closing_time, first):
+    """One lane, the ego at 25 m/s (set speed 25) 18 m behind a leader: IDM brakes (below slower_threshold)
+    at either leader speed. With slower_closing_time the ego keeps its set speed (IDLE) behind a leader as
+    fast as it (the gap does not close) and still asks for SLOWER behind one at 15 m/s (within idm_min_gap
+    in 0.8 s)."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from envs.demonstrator import DriverParams, RuleDemonstrator
+
+    env = make_raw_env("highway", overrides={"lanes_count": 1, "vehicles_count": 1})
+    env.reset(seed=0)
+    u = env.unwrapped
+    ego = u.vehicle
+    u.road.vehicles = [ego]
+    ego.speed, ego.speed_index, ego.target_speed = 25.0, 1, 25.0  # set speeds [20, 25, 30]
+    lane = u.road.network.get_lane(ego.lane_index)
+    s = lane.local_coordinates(ego.position)[0] + 18.0
+    u.road.vehicles.append(IDMVehicle(u.road, lane.position(s, 0.0), heading=lane.heading_at(s), speed=lead_speed,
+                                      target_speed=lead_speed))
+    demo = RuleDemonstrator("highway", params=DriverParams(slower_closing_time=closing_time))
+    acc, _front, _rear = demo._lane_acc(u, ego, ego.lane_index, 30.0)
+    assert acc < demo.params.slower_threshold
+    assert demo._proposals(u, list(u.action_type.get_available_actions()))[0] == first
+    env.close()

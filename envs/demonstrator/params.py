@@ -46,6 +46,17 @@ class DriverParams:
     # behind a leader whose speed lies between two set speeds. Measured, not adopted: its labels are
     # easier to imitate, its student was not safer (results/smooth_teacher).
     speed_choice: str = "threshold"
+    # True: where the ego drives faster than its top set speed, IDM's free road target is its own speed, so
+    # IDM does not brake toward the top set speed (IDLE at the top set speed slows the ego down to it by
+    # itself). False: IDM brakes (-1.6 m/s2 at 10 m/s against 9) below slower_threshold and asks for SLOWER,
+    # a whole set speed lower, which the search overruled at every intersection start, 7 of its 18
+    # overrules on seeds 0-4 (results/teacher/overrules). Only intersection's ego starts above its top set
+    # speed (10 against 9 m/s), so only there is it set.
+    idle_above_top_speed: bool = False
+    # [s] > 0: IDM's braking asks for SLOWER only where holding the current set speed would bring the
+    # leader within idm_min_gap sooner than this (or it is already within); behind a leader as fast as
+    # the set speed, or slowly caught up, IDLE comes first and the safety check decides. 0: IDM alone.
+    slower_closing_time: float = 0.0
 
     def __post_init__(self) -> None:
         if self.speed_choice not in SPEED_CHOICES:
@@ -61,7 +72,11 @@ SCENARIO_PARAMS: dict[str, DriverParams] = {
     "two-way": DriverParams(oncoming_horizon=8.0, keep_right_bias=0.5, margin_lat0=0.6),
     "roundabout": DriverParams(horizon=4.0, crossing_horizon=5.0, margin_long0=1.0, margin_long_rate=0.5,
                                sibling_lanes=True),
-    "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5),
+    # idle_above_top_speed and slower_closing_time: its set speeds are 0 / 4.5 / 9 m/s, so SLOWER halves the
+    # speed or stops; IDM asked for it behind leaders the ego was not catching up with, and the search
+    # overruled 35 % of its decisions, 19 % with both (seeds 0-19, results/teacher/overrules)
+    "intersection": DriverParams(horizon=4.0, crossing_horizon=6.0, margin_long0=1.0, margin_long_rate=0.5,
+                                 idle_above_top_speed=True, slower_closing_time=4.0),
 }
 
 
@@ -143,9 +158,11 @@ def driver_params(scenario_name: str) -> dict[str, Any]:
     return asdict(SCENARIO_PARAMS.get(scenario_name, DriverParams()))
 
 
-#: What differs from `driver_params` for datasets written before manifests recorded the parameters
-#: (2026-12-20): `speed_choice` did not exist, every scenario drove as "threshold" does.
-PARAMS_BEFORE_RECORDING: dict[str, Any] = {"speed_choice": "threshold"}
+#: How a dataset drove where its manifest does not record a parameter: before manifests recorded the
+#: parameters (2026-12-20) `speed_choice` did not exist, every scenario drove as "threshold" does; before
+#: `idle_above_top_speed` and `slower_closing_time` existed (2026-12-21) every scenario drove as False / 0 do.
+PARAMS_BEFORE_RECORDING: dict[str, Any] = {"speed_choice": "threshold", "idle_above_top_speed": False,
+                                           "slower_closing_time": 0.0}
 
 
 #: The search's parameters in every scenario before manifests recorded them (2026-12-21): one set for

@@ -75,6 +75,8 @@ class RuleDemonstrator:
         ego = env.vehicle
         speeds = ego.target_speeds
         v_max = float(speeds[-1])
+        if p.idle_above_top_speed:  # IDM's free-road term is then 0 (DriverParams.idle_above_top_speed)
+            v_max = max(v_max, float(ego.speed))
         lane_idx = ego.target_lane_index
         acc_here, front_here, rear_here = self._lane_acc(env, ego, lane_idx, v_max)
 
@@ -125,7 +127,7 @@ class RuleDemonstrator:
                 longitudinal = [Action.IDLE, Action.SLOWER, Action.FASTER]
         elif acc_here > p.faster_threshold and self._faster_sustainable(env, ego, lane_idx, front_here):
             longitudinal = [Action.FASTER, Action.IDLE, Action.SLOWER]
-        elif acc_here < p.slower_threshold:
+        elif acc_here < p.slower_threshold and self._slowing_needed(env, ego, lane_idx, front_here):
             longitudinal = [Action.SLOWER, Action.IDLE, Action.FASTER]
         else:
             longitudinal = [Action.IDLE, Action.SLOWER, Action.FASTER]
@@ -146,6 +148,18 @@ class RuleDemonstrator:
             if a in avail and a not in seen:
                 seen.append(a)
         return seen
+
+    def _slowing_needed(self, env: Any, ego: Any, lane_index: Any, front: Any | None) -> bool:
+        """Where IDM brakes below slower_threshold: does the set speed have to drop? Always, unless
+        `slower_closing_time` > 0: then only where the leader, at the current set speed, would be within
+        idm_min_gap (centre to centre) in under that time."""
+        p = self.params
+        if p.slower_closing_time <= 0 or front is None:
+            return True
+        closing = float(ego.target_speed) - float(front.speed)  # [m/s] holding the current set speed
+        if closing <= 0.0:
+            return False
+        return (self._gap(env.road, ego, front, lane_index) - p.idm_min_gap) / closing < p.slower_closing_time
 
     def _faster_sustainable(self, env: Any, ego: Any, lane_index: Any, front: Any | None) -> bool:
         """speed_choice "sustainable": would IDM still accelerate (>= 0) at the next set speed, with the
