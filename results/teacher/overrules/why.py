@@ -32,7 +32,7 @@ for seed in seeds:
             for a in props:
                 r = rule._evaluate(uw, a, {}, dt, fpa, rule.params.horizon)
                 evals[Action(a).name] = (r[0] == math.inf, rule._extra_check(uw, a, dt, fpa) if r[0] == math.inf else None)
-        except Exception as e:  # nothing_to_decide states etc.
+        except Exception:  # nothing_to_decide states etc.
             props, evals, acc, front = [], {}, float('nan'), None
         action = demo.act(uw)
         if demo.overruled > before:
