@@ -173,3 +173,36 @@ def test_slower_only_where_the_leader_is_caught_up_with(lead_speed, closing_time
     assert acc < demo.params.slower_threshold
     assert demo._proposals(u, list(u.action_type.get_available_actions()))[0] == first
     env.close()
+
+
+def test_route_blind_predicts_every_turn_of_a_junction():
+    """other_routes: a vehicle on an intersection approach lane may take either of the two turns it did
+    not plan (the student cannot see its plan); on a highway lane there is no other route. With
+    route_blind the rule driver predicts each approaching vehicle along all three."""
+    import dataclasses
+
+    from envs.demonstrator import RuleDemonstrator
+    from envs.demonstrator.params import SCENARIO_PARAMS
+    from envs.demonstrator.prediction import other_routes
+
+    env = make_raw_env("intersection")
+    env.reset(seed=0)
+    u = env.unwrapped
+    approaching = [v for v in u.road.vehicles[1:] if v.lane_index[0].startswith("o")]
+    assert approaching
+    for v in approaching:
+        routes = other_routes(u.road, v)
+        assert len(routes) == 2
+        planned_next = v.route[1][:2]
+        assert all(r[0] == v.lane_index and r[1][0] == v.lane_index[1] and r[1][:2] != planned_next for r in routes)
+    times = np.arange(1, 5, dtype=float)
+    blind = RuleDemonstrator("intersection", params=dataclasses.replace(SCENARIO_PARAMS["intersection"], route_blind=True))
+    seeing = RuleDemonstrator("intersection")
+    n_blind, n_seeing = len(blind._others(u, times)), len(seeing._others(u, times))
+    near = [v for v in approaching if np.linalg.norm(v.position - u.vehicle.position) <= seeing.params.look_range]
+    assert n_blind == n_seeing + 2 * len(near)
+    env.close()
+    env = make_raw_env("highway")
+    env.reset(seed=0)
+    assert other_routes(env.unwrapped.road, env.unwrapped.road.vehicles[1]) == []
+    env.close()

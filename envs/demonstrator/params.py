@@ -57,6 +57,10 @@ class DriverParams:
     # leader within idm_min_gap sooner than this (or it is already within); behind a leader as fast as
     # the set speed, or slowly caught up, IDLE comes first and the safety check decides. 0: IDM alone.
     slower_closing_time: float = 0.0
+    # True: another vehicle is predicted along every route it may take from the end of its lane (a
+    # junction's turns), not only its planned one, which its observation does not show (measured, not the
+    # teacher: results/intersection_hold_speed, route_dependence.py)
+    route_blind: bool = False
 
     def __post_init__(self) -> None:
         if self.speed_choice not in SPEED_CHOICES:
@@ -162,7 +166,7 @@ def driver_params(scenario_name: str) -> dict[str, Any]:
 #: parameters (2026-12-20) `speed_choice` did not exist, every scenario drove as "threshold" does; before
 #: `idle_above_top_speed` and `slower_closing_time` existed (2026-12-21) every scenario drove as False / 0 do.
 PARAMS_BEFORE_RECORDING: dict[str, Any] = {"speed_choice": "threshold", "idle_above_top_speed": False,
-                                           "slower_closing_time": 0.0}
+                                           "slower_closing_time": 0.0, "route_blind": False}
 
 
 #: The search's parameters in every scenario before manifests recorded them (2026-12-21): one set for

@@ -83,9 +83,11 @@ class EgoModel:
         self.v.log = []
 
 
-def extrapolate(road: Any, v: Any, times: np.ndarray, pref_id: int | None = None) -> np.ndarray:
+def extrapolate(road: Any, v: Any, times: np.ndarray, pref_id: int | None = None,
+                route: list | None = None) -> np.ndarray:
     """Predicted (x, y, heading) [S, 3] of vehicle `v` at `times` [S] (s), along its lane / route (see
-    `RuleDemonstrator`); a vehicle off the road network goes straight on."""
+    `RuleDemonstrator`; `route` instead of the vehicle's planned one); a vehicle off the road network
+    goes straight on."""
     acc = float(v.action.get("acceleration", 0.0)) if isinstance(getattr(v, "action", None), dict) else 0.0
     acc = max(acc, -6.0) if acc < 0 else 0.0  # braking persists; acceleration is not assumed
     speed = max(v.speed, 0.0)
@@ -96,7 +98,7 @@ def extrapolate(road: Any, v: Any, times: np.ndarray, pref_id: int | None = None
     try:
         lane = road.network.get_lane(lane_index)
         s0, lat0 = lane.local_coordinates(v.position)
-        route = list(getattr(v, "route", None) or [lane_index])
+        route = list(route or getattr(v, "route", None) or [lane_index])
         if route[0][:2] != lane_index[:2]:
             route = [lane_index] + route
         else:
@@ -123,3 +125,18 @@ def extrapolate(road: Any, v: Any, times: np.ndarray, pref_id: int | None = None
         dirv = np.array([math.cos(h), math.sin(h)])
         pos = v.position[None, :] + ds[:, None] * dirv[None, :]
         return np.concatenate([pos, np.full((len(times), 1), h)], axis=1)
+
+
+def other_routes(road: Any, v: Any) -> list[list]:
+    """The routes `v` could take from the end of its current lane other than its planned one: one per
+    lane leaving that node (a junction's turns), [current lane, next lane]; none on a plain road, and
+    none where its plan ends with this lane (a vehicle leaving by an exit lane)."""
+    lane_index = getattr(v, "lane_index", None)
+    if lane_index is None:
+        return []
+    _from, to, _id = lane_index
+    planned = list(getattr(v, "route", None) or [])
+    planned_next = next((r[:2] for r in planned if r[0] == to), None)
+    if planned_next is None:
+        return []
+    return [[lane_index, (to, nxt, 0)] for nxt in road.network.graph.get(to, {}) if (to, nxt) != planned_next]

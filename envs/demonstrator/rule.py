@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from envs.demonstrator.params import SCENARIO_PARAMS, DriverParams
-from envs.demonstrator.prediction import VEHICLE_LENGTH, VEHICLE_WIDTH, EgoModel, extrapolate
+from envs.demonstrator.prediction import VEHICLE_LENGTH, VEHICLE_WIDTH, EgoModel, extrapolate, other_routes
 from envs.observation.geometry import wrap_to_pi
 from envs.scenarios import get_scenario
 from envs.simulator import lanes_to_exit
@@ -250,6 +250,8 @@ class RuleDemonstrator:
             if np.linalg.norm(v.position - ego.position) > self.params.look_range:
                 continue
             out.append((v, extrapolate(road, v, times)))
+            if self.params.route_blind:  # every turn it may take, not only the planned one the student cannot see
+                out.extend((v, extrapolate(road, v, times, route=r)) for r in other_routes(road, v))
             if self.params.sibling_lanes and getattr(v, "lane_index", None) is not None:
                 # Roundabout: a vehicle entering or driving on the ring may take either ring lane
                 # on the segments ahead (it swaps lanes to reach its exit): predict each choice.
