@@ -198,8 +198,9 @@ def episodes_per_scenario(scenarios: list[str], episodes: int, per_group: bool =
 def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
     """Scenarios of a dataset whose episodes were collected under another definition (env id or
     config) than the registry's now, e.g. emergency-brake before its set speeds were fixed, or
-    labelled by a driver with other parameters: the rule driver's (`driver_params`; a manifest written
-    before it recorded them is read as `PARAMS_BEFORE_RECORDING` over today's parameters) and, where
+    labelled by a driver with other parameters: the rule driver's (`driver_params`; a parameter the
+    manifest does not record, all of them before 2026-12-20, is read as `PARAMS_BEFORE_RECORDING` gives
+    it; a scenario missing from a manifest that records parameters is stale) and, where
     the search labelled a scenario, the search's (`search_params`; unrecorded: SEARCH_PARAMS_BEFORE_RECORDING)."""
     recorded = manifest.get("driver_params")
     kinds = manifest.get("demonstrator_per_scenario") or {}

@@ -58,7 +58,7 @@ class DriverParams:
     # the set speed, or slowly caught up, IDLE comes first and the safety check decides. 0: IDM alone.
     slower_closing_time: float = 0.0
     # True: another vehicle is predicted along every route it may take from the end of its lane (a
-    # junction's turns), not only its planned one, which its observation does not show (measured, not the
+    # junction's turns), not only its planned one, which the student's observation does not show (measured, not the
     # teacher: results/intersection_hold_speed, route_dependence.py)
     route_blind: bool = False
 
@@ -164,7 +164,8 @@ def driver_params(scenario_name: str) -> dict[str, Any]:
 
 #: How a dataset drove where its manifest does not record a parameter: before manifests recorded the
 #: parameters (2026-12-20) `speed_choice` did not exist, every scenario drove as "threshold" does; before
-#: `idle_above_top_speed` and `slower_closing_time` existed (2026-12-21) every scenario drove as False / 0 do.
+#: `idle_above_top_speed`, `slower_closing_time` and `route_blind` existed (2026-12-21) every scenario
+#: drove as False / 0 / False do.
 PARAMS_BEFORE_RECORDING: dict[str, Any] = {"speed_choice": "threshold", "idle_above_top_speed": False,
                                            "slower_closing_time": 0.0, "route_blind": False}
 
