@@ -129,8 +129,9 @@ def extrapolate(road: Any, v: Any, times: np.ndarray, pref_id: int | None = None
 
 def other_routes(road: Any, v: Any) -> list[list]:
     """The routes `v` could take from the end of its current lane other than its planned one: one per
-    lane leaving that node (a junction's turns), [current lane, next lane]; none on a plain road, and
-    none where its plan ends with this lane (a vehicle leaving by an exit lane)."""
+    node the road network leads to from there (a junction's turns; lane 0 of each, as the junction lanes
+    of intersection-v0 are single lanes), [current lane, next lane]; none on a plain road, and none where
+    its plan ends with this lane (a vehicle leaving by an exit lane)."""
     lane_index = getattr(v, "lane_index", None)
     if lane_index is None:
         return []

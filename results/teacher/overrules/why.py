@@ -22,7 +22,9 @@ for seed in seeds:
         ego = uw.vehicle
         avail = list(uw.action_type.get_available_actions())
         before = demo.overruled
-        # the rule driver's view, before the search
+        # the rule driver's view, before the search; its rollouts draw from the rule driver's own generator,
+        # so the state is put back afterwards and the episode stays the teacher's (as measure.py drives it)
+        rng_state = rule._rng.get_state()
         try:
             props = rule._proposals(uw, avail)
             v_max = float(ego.target_speeds[-1])
@@ -34,6 +36,7 @@ for seed in seeds:
                 evals[Action(a).name] = (r[0] == math.inf, rule._extra_check(uw, a, dt, fpa) if r[0] == math.inf else None)
         except Exception:  # nothing_to_decide states etc.
             props, evals, acc, front = [], {}, float('nan'), None
+        rule._rng.set_state(rng_state)
         action = demo.act(uw)
         if demo.overruled > before:
             ra, ta = Action(int(demo.rule_action)).name, Action(int(action)).name
