@@ -357,6 +357,24 @@ def test_failing_env_stops_training_and_keeps_the_last_checkpoint(tmp_path):
     assert not [p for p in ckpt_dir.iterdir() if p.suffix == ".tmp"]
 
 
+def test_a_rollout_failure_after_a_signal_is_the_interrupt(tmp_path):
+    """Ctrl-C reaches the collector's workers too; a worker dying of it (or torchrl wrapping the
+    KeyboardInterrupt) before the trainer's own handler raises is the interrupt: final last.pt."""
+    import signal
+
+    from envs.exits import interrupt_on_signals
+    from policies.checkpoint import load_checkpoint
+    from trainers.ppo_finetune import train
+
+    cfg = make_cfg(tmp_path / "run", f"train.total_frames={4 * FPB}")
+    with interrupt_on_signals() as seen:
+        seen.signum = int(signal.SIGINT)  # as the handler records it; the env's error comes first
+        summary = train(cfg, env_factory=functools.partial(failing_env_factory, after=FPB + 3))
+    assert summary["interrupted"]
+    _, meta = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt", kind="ppo")
+    assert meta["counters"]["interrupted"] and meta["counters"]["frames"] == FPB
+
+
 def _never_called(*args, **kwargs):
     raise AssertionError("an env was started before the config was validated")
 

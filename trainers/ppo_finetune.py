@@ -21,7 +21,7 @@ Checkpoints (policies/checkpoint.py, atomic, weights_only): RUN_DIR/checkpoints/
 optimiser, RNG, counters; written every `checkpoint.interval_frames`, at the end and on Ctrl-C)
 and best.pt (highest eval driving score). A run restarted with the same RUN_DIR resumes from
 last.pt. An env that raises mid-rollout stops training with EnvironmentFailure; last.pt is left
-as it was.
+as it was (a collector error after Ctrl-C / SIGTERM is the interrupt: final last.pt, 130 / 143).
 """
 
 from __future__ import annotations

@@ -20,6 +20,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from expertad.contract import OBS_KEYS
+from envs.exits import signals_seen
 from expertad.functional import expert_load
 from policies import core_of, load_policy, make_actor_critic, model_of, policy_from_checkpoint, save_policy
 from policies.checkpoint import get_rng_state, load_checkpoint, set_rng_state
@@ -200,6 +201,15 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
     t_first, frames_first = None, 0
     timings: dict[str, list[float]] = {"collect_s": [], "update_s": []}  # per batch, for the summary
 
+    def rollout_failure(err: BaseException) -> BaseException:
+        """What a collector error means: the interrupt, if a signal arrived (Ctrl-C reaches the
+        worker processes too, and the trainer may see a worker die of it before its own handler
+        raises, or torchrl may wrap the KeyboardInterrupt); else an env that failed."""
+        seen = signals_seen()
+        if seen.signum is not None:
+            return KeyboardInterrupt(f"signal {seen.signum}; then {type(err).__name__}: {err}")
+        return env_failure(err)
+
     def env_failure(err: BaseException) -> EnvironmentFailure:
         last = ckpt_dir / "last.pt"
         kept = f"last checkpoint left intact: {last}" if last.exists() else "no checkpoint written yet"
@@ -222,7 +232,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             except KeyboardInterrupt:
                 raise
             except Exception as err:  # an env (or worker) died mid-rollout
-                raise env_failure(err) from err
+                raise rollout_failure(err) from err
             t_collected = time.perf_counter()
             frames_before = int(counters["frames"])
             n_frames = data.numel()
@@ -271,7 +281,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             try:
                 push_weights(collector)
             except WorkerDied as err:  # a worker's env raised while the trainer was updating
-                raise env_failure(err) from err
+                raise rollout_failure(err) from err
             t_updated = time.perf_counter()
 
             counters["frames"] = frames_before + n_frames
