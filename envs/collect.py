@@ -40,18 +40,21 @@ from envs.demonstrator.params import (PARAMS_BEFORE_RECORDING, SEARCH_PARAMS_BEF
 from envs.demonstrator_policy import DemonstratorPolicy
 from envs.exits import run_interruptible
 from envs.make import make_env
+from envs.observation import ObservationConfig
 from envs.parallel import BACKENDS, add_backend_arguments, import_ray, map_tasks
 from envs.scenarios import SCENARIOS, get_scenario, scenario_definition
 from expertad.errors import EXIT_BAD_INPUT, InputError
 
-_ENVS: dict[tuple[str, str], Any] = {}
+_ENVS: dict[tuple[str, str, bool], Any] = {}
 
 
-def collect_episode(scenario: str, seed: int, demonstrator: str = "teacher") -> TensorDictBase:
-    """One demonstrator episode of `scenario` with env seed `seed`, TED layout [T]."""
-    key = (scenario, demonstrator)
+def collect_episode(scenario: str, seed: int, demonstrator: str = "teacher", agent_intent: bool = False) -> TensorDictBase:
+    """One demonstrator episode of `scenario` with env seed `seed`, TED layout [T]; `agent_intent`: the
+    agents' turn intent in the observation (`ObservationConfig.agent_intent`)."""
+    key = (scenario, demonstrator, bool(agent_intent))
     if key not in _ENVS:
-        _ENVS[key] = make_env(scenario, seed=seed, expert_labels=True, demonstrator=demonstrator)
+        _ENVS[key] = make_env(scenario, seed=seed, expert_labels=True, demonstrator=demonstrator,
+                              obs_config=ObservationConfig(agent_intent=bool(agent_intent)))
     env = _ENVS[key]
     env.set_seed(seed)
     sc = get_scenario(scenario)
@@ -88,9 +91,10 @@ def unpack_episode(packed: PackedEpisode) -> TensorDict:
     return td
 
 
-def _job(args: tuple[int, str, int, str]) -> tuple[int, str, int, PackedEpisode]:
-    index, scenario, seed, demonstrator = args
-    return index, scenario, seed, pack_episode(collect_episode(scenario, seed, demonstrator))
+def _job(args: tuple) -> tuple[int, str, int, PackedEpisode]:
+    # (index, scenario, seed, demonstrator[, agent_intent])
+    index, scenario, seed, demonstrator, *intent = args
+    return index, scenario, seed, pack_episode(collect_episode(scenario, seed, demonstrator, *intent))
 
 
 def dispatch_order(jobs: list[tuple[str, int, str]]) -> list[int]:
@@ -98,8 +102,8 @@ def dispatch_order(jobs: list[tuple[str, int, str]]) -> list[int]:
     (k-th episode of every scenario, then the (k+1)-th, ...), so no worker is left with one slow
     scenario at the end."""
     by_scenario: dict[str, list[int]] = {}
-    for i, (name, _, _) in enumerate(jobs):
-        by_scenario.setdefault(name, []).append(i)
+    for i, job in enumerate(jobs):
+        by_scenario.setdefault(job[0], []).append(i)
     order = []
     for k in range(max((len(v) for v in by_scenario.values()), default=0)):
         order.extend(v[k] for v in by_scenario.values() if k < len(v))
@@ -132,9 +136,9 @@ def _run_on_ray(tasks: list, workers: int, ray_address: str, done: dict, bar: An
               on_result=arrived)
 
 
-def run_jobs(jobs: list[tuple[str, int, str]], workers: int, *, progress: bool = True, pool: Any = None,
+def run_jobs(jobs: list[tuple], workers: int, *, progress: bool = True, pool: Any = None,
              backend: str = "local", ray_address: str = "") -> list:
-    """Run (scenario, seed, demonstrator) episode jobs; returns [(scenario, seed, td)] in the order of
+    """Run (scenario, seed, demonstrator[, agent_intent]) episode jobs; returns [(scenario, seed, td)] in the order of
     `jobs`, whatever the number of workers. With workers > 1 (a spawned Pool, created here unless
     `pool` is given) the jobs go out one at a time, interleaved over the scenarios (`dispatch_order`),
     to whichever worker is free. `backend="ray"`: the same jobs, in the same order, on Ray
@@ -230,11 +234,12 @@ def stale_scenarios(manifest: dict[str, Any]) -> list[str]:
 def collect(
     scenarios: list[str], episodes: int, seed: int, out: str, *, workers: int = 1, demonstrator: str = "teacher",
     force: bool = False, progress: bool = True, per_group: bool = False, backend: str = "local",
-    ray_address: str = "",
+    ray_address: str = "", agent_intent: bool = False,
 ) -> dict[str, Any]:
     """Collect `episodes` per scenario (per skill group with `per_group`) and write the dataset at
     `out`; returns the manifest. `backend="ray"` runs the episodes on Ray (`workers` CPUs of a local
-    Ray, or the cluster at `ray_address`); the dataset is the same."""
+    Ray, or the cluster at `ray_address`); the dataset is the same. `agent_intent`: observations with
+    the agents' turn intent (agents [K, T, 10]; BC reads the observation's sizes from the data)."""
     for name in scenarios:
         get_scenario(name)
     if len(set(scenarios)) != len(scenarios):
@@ -251,7 +256,7 @@ def collect(
         import_ray()  # not installed: one line, before anything is collected
     counts = episodes_per_scenario(scenarios, episodes, per_group)
     prepare_out(out, force)  # fail before spending minutes collecting
-    jobs = [(name, seed + i, demonstrator) for name in scenarios for i in range(counts[name])]
+    jobs = [(name, seed + i, demonstrator, agent_intent) for name in scenarios for i in range(counts[name])]
     kinds = {name: driver_kind(name, demonstrator) for name in scenarios}
     results = run_jobs(jobs, workers, progress=progress, backend=backend, ray_address=ray_address)
     eps = [td for _, _, td in results]
@@ -261,6 +266,7 @@ def collect(
         "seeds": {name: [s for n, s, _ in results if n == name] for name in scenarios},
         "episode_index": [{"episode": i, "scenario": n, "seed": s} for i, (n, s, _) in enumerate(results)],
         "demonstrator": demonstrator,
+        "agent_intent": bool(agent_intent),
         "demonstrator_per_scenario": kinds,
         "driver_params": {name: driver_params(name) for name in scenarios},
         "search_params": {name: search_params(name) for name in scenarios if kinds[name] == "search"},
@@ -286,12 +292,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
     ap.add_argument("--per-group", action="store_true",
                     help="--episodes per skill group, split over the group's scenarios (a dataset balanced by skill)")
+    ap.add_argument("--agent-intent", action="store_true",
+                    help="observations with the other vehicles' turn intent (agents [K, T, 10]; not the default)")
     args = ap.parse_args(argv)
     def body() -> int:
         try:
             m = collect(args.scenario.split(","), args.episodes, args.seed, args.out, workers=args.workers,
                         demonstrator=args.demonstrator, force=args.force, per_group=args.per_group,
-                        backend=args.backend, ray_address=args.ray_address)
+                        backend=args.backend, ray_address=args.ray_address, agent_intent=args.agent_intent)
         except InputError as e:
             print(f"expertad-collect: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT

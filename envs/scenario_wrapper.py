@@ -19,6 +19,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from envs.events import LeadBrakeEvent
 from envs.observation import (
     ACCEL_CLIP,
+    AGENT_FEATURES,
     COMMAND_FOLLOW,
     COMMAND_RIGHT,
     LATERAL_OFFSET_CLIP,
@@ -55,10 +56,11 @@ def _box(low: list[float], high: list[float], shape: tuple[int, ...]) -> spaces.
 def observation_space(config: ObservationConfig) -> spaces.Dict:
     s = config.shapes
     p, v = POSITION_CLIP, VELOCITY_CLIP
+    intent = config.agent_features - AGENT_FEATURES  # the turn intent's one-hot, in [0, 1]
     return spaces.Dict(
         {
             "bev": spaces.Box(-1.0, 1.0, shape=s["bev"], dtype=np.float32),
-            "agents": _box([0, -p, -p, -v, -v, -1, -1], [1, p, p, v, v, 1, 1], s["agents"]),
+            "agents": _box([0, -p, -p, -v, -v, -1, -1] + [0] * intent, [1, p, p, v, v, 1, 1] + [1] * intent, s["agents"]),
             "map": _box([0, -p, -p, -1, -1], [1, p, p, 1, 1], s["map"]),
             "ego": _box(
                 [-SPEED_CLIP, -1, -1, -YAW_RATE_CLIP, -ACCEL_CLIP, -LATERAL_OFFSET_CLIP],

@@ -61,10 +61,15 @@ def obs_shapes_of_config(cfg) -> dict:
     return cfg.obs_shapes()
 
 
-def model_config(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | None = None):
-    """A validated expertad.ModelConfig (ValueError naming the field on bad values)."""
+def model_config(cfg: Mapping[str, Any] | None = None, obs_shapes: Mapping | None = None,
+                 default_obs_shapes: Mapping | None = None):
+    """A validated expertad.ModelConfig (ValueError naming the field on bad values). The observation
+    sizes: from `obs_shapes` (they win over `cfg`), else those `cfg` sets, else from
+    `default_obs_shapes` (a dataset's), else docs/CONTRACTS.md's."""
     values = _plain(cfg)
     values.setdefault("kind", "expert")
+    if default_obs_shapes is not None:
+        values = {**config_obs_fields(default_obs_shapes), **values}
     if obs_shapes is not None:
         values.update(config_obs_fields(obs_shapes))
     return ModelConfig.from_dict(values)

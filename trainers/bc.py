@@ -39,7 +39,7 @@ from trainers.common.threads import keeping_thread_count  # noqa: E402
 from trainers.config import validate_config  # noqa: E402
 from trainers.imitation.closed_loop import append_check, check_epochs, closed_loop_check  # noqa: E402
 from trainers.imitation.dagger import dagger_rollouts, load_part, save_part  # noqa: E402
-from trainers.imitation.data import epoch_batches, make_bc_data  # noqa: E402
+from trainers.imitation.data import data_obs_shapes, epoch_batches, make_bc_data  # noqa: E402
 from trainers.imitation.step import bc_step  # noqa: E402
 from trainers.imitation.validation import validate_open_loop  # noqa: E402
 from trainers.objectives.bc import action_class_weights, loss_weights  # noqa: E402
@@ -56,7 +56,8 @@ def train(cfg: DictConfig) -> dict:
 def _train(cfg: DictConfig) -> dict:
     run_dir = resolve_run_dir(cfg)
     ckpt_dir = run_dir / "checkpoints"
-    mcfg = model_config(cfg.model)  # observation sizes default to docs/CONTRACTS.md
+    # observation sizes: those cfg.model sets, else the data's (e.g. agents with the turn intent)
+    mcfg = model_config(cfg.model, default_obs_shapes=data_obs_shapes(cfg))
     obs_shapes = obs_shapes_of_config(mcfg)
     resume_from = None
     if cfg.resume:  # check the checkpoint before loading any data

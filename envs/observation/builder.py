@@ -14,7 +14,6 @@ import numpy as np
 
 from envs.observation.bev import BevRasterizer
 from envs.observation.config import (
-    AGENT_FEATURES,
     MAP_FEATURES,
     N_COMMANDS,
     POSITION_CLIP,
@@ -42,6 +41,9 @@ class ObservationBuilder:
         self.navigator = Navigator(c)
         # per agent feature 1..4 (x, y, vx, vy): the clip bound
         self._agent_bounds = np.array([POSITION_CLIP, POSITION_CLIP, VELOCITY_CLIP, VELOCITY_CLIP])
+        # turn intents (features 7..9) of the vehicles that can be agents: no farther than any agent can be
+        # (the K nearest are taken from every vehicle, so the radius is the position clip's diagonal)
+        self._intent_radius = POSITION_CLIP * math.sqrt(2) if c.agent_intent else None
 
     # ------------------------------------------------------------------ episode bookkeeping
     def reset(self, env: Any) -> dict[str, np.ndarray]:
@@ -50,7 +52,7 @@ class ObservationBuilder:
         self.frames.clear()
         self.recorder.reset(1.0 / float(env.config["policy_frequency"]))
         self.navigator.reset(env)
-        frame = self.recorder.snapshot(env, previous=None)
+        frame = self.recorder.snapshot(env, previous=None, intent_radius=self._intent_radius)
         for _ in range(self.config.history):
             self.frames.append(frame)
         return self._observe(env)
@@ -59,7 +61,7 @@ class ObservationBuilder:
         """Record the current world state and return the observation (call once per policy step)."""
         if self.lanes is None:
             raise RuntimeError("ObservationBuilder.build called before reset")
-        self.frames.append(self.recorder.snapshot(env, previous=self.frames[-1]))
+        self.frames.append(self.recorder.snapshot(env, previous=self.frames[-1], intent_radius=self._intent_radius))
         return self._observe(env)
 
     @property
@@ -103,7 +105,8 @@ class ObservationBuilder:
     def _agents(self, frame: EgoFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c = self.config
         K, T = c.agents_count, c.history
-        agents = np.zeros((K, T, AGENT_FEATURES), dtype=np.float32)
+        F = c.agent_features
+        agents = np.zeros((K, T, F), dtype=np.float32)
         agents_world = np.zeros((K, 3), dtype=np.float32)
         now = self.frames[-1]
         state_rows = now.state_rows
@@ -140,7 +143,7 @@ class ObservationBuilder:
                         rows.append(base + r)
             base += len(f.ids)
         states = np.concatenate([f.states for f in self.frames]).take(rows, axis=0)  # [n_hit, 5]
-        feats = np.empty((len(rows), AGENT_FEATURES))
+        feats = np.empty((len(rows), F))
         feats[:, 0] = 1.0
         np.subtract(states[:, :2] @ frame.rotation, frame.offset_array, out=feats[:, 1:3])  # (= frame.points)
         feats[:, 3:5] = frame.vectors(states[:, 3:5])
@@ -150,10 +153,12 @@ class ObservationBuilder:
         rel = frame.headings(states[:, 2])
         np.cos(rel, out=feats[:, 5])
         np.sin(rel, out=feats[:, 6])
+        if c.agent_intent:
+            feats[:, 7:] = np.concatenate([f.intents for f in self.frames]).take(rows, axis=0)
         if every:  # rows in (t, k) order: every (k, t) cell
-            agents[:n] = feats.reshape(T, n, AGENT_FEATURES).transpose(1, 0, 2)
+            agents[:n] = feats.reshape(T, n, F).transpose(1, 0, 2)
         else:
-            agents.reshape(K * T, AGENT_FEATURES)[cells] = feats
+            agents.reshape(K * T, F)[cells] = feats
         return agents, agents_world, agent_ids
 
     def _map(self, frame: EgoFrame, block: TileBlock, d2: np.ndarray) -> np.ndarray:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Mapping, Sequence
 
 from expertad.errors import InputError
 
 BEV_CHANNELS = 4
-AGENT_FEATURES = 7
+AGENT_FEATURES = 7  # without the turn intent (ObservationConfig.agent_intent adds INTENT_FEATURES)
+INTENT_FEATURES = 3  # one-hot left, straight, right (envs/observation/intent.py)
 MAP_FEATURES = 5
 EGO_FEATURES = 6
 N_COMMANDS = 4
@@ -48,6 +49,10 @@ class ObservationConfig:
     lane_sample_spacing: float = 1.0  # [m] cached centre-line resolution
     map_radius: float = 60.0  # [m] lanes and vehicles farther than this from the ego are not drawn
     tile_size: float = 50.0  # [m] spatial bucket of the lane-sample cache
+    # True: each agent row also holds the vehicle's turn intent, one-hot (left, straight, right), as a turn
+    # indicator shows it (envs/observation/intent.py); agents [K, T, 10] instead of [K, T, 7]. Off by default:
+    # the observation of docs/CONTRACTS.md and of every shipped checkpoint and dataset.
+    agent_intent: bool = False
 
     def __post_init__(self) -> None:
         for name in ("history", "bev_rows", "bev_cols", "agents_count", "map_lanes", "map_points", "ref_points"):
@@ -58,11 +63,42 @@ class ObservationConfig:
                 raise InputError(f"ObservationConfig.{name} must be > 0, got {getattr(self, name)!r}")
 
     @property
+    def agent_features(self) -> int:
+        """F of `agents`: 7, or 10 with the turn intent."""
+        return AGENT_FEATURES + (INTENT_FEATURES if self.agent_intent else 0)
+
+    @classmethod
+    def from_shapes(cls, shapes: Mapping[Any, Sequence[int]]) -> "ObservationConfig":
+        """The config whose observation has these per-sample shapes (a checkpoint's `obs_spec`, a
+        dataset's fields; keys as tuples or dotted names): the sizes, and the turn intent from the agents'
+        feature count. Resolutions and ranges are the defaults (shapes do not record them). InputError
+        for shapes no config gives."""
+        s = {".".join(k) if isinstance(k, tuple) else str(k): tuple(int(x) for x in v) for k, v in shapes.items()}
+        need = {"bev": 4, "agents": 3, "map": 3, "ego": 2, "nav.ref_points": 2}
+        for name, ndim in need.items():
+            if name not in s or len(s[name]) != ndim:
+                raise InputError(f"observation shapes: {name!r} is {s.get(name)!r}, expected {ndim} sizes")
+        t, channels, rows, cols = s["bev"]
+        k, t_agents, f_agents = s["agents"]
+        intents = {AGENT_FEATURES: False, AGENT_FEATURES + INTENT_FEATURES: True}
+        if f_agents not in intents:
+            raise InputError(f"observation shapes: agents has {f_agents} features, expected {AGENT_FEATURES} "
+                             f"or {AGENT_FEATURES + INTENT_FEATURES} (with the turn intent)")
+        config = cls(history=t, bev_rows=rows, bev_cols=cols, agents_count=k, map_lanes=s["map"][0],
+                     map_points=s["map"][1], ref_points=s["nav.ref_points"][0], agent_intent=intents[f_agents])
+        got = {".".join(k) if isinstance(k, tuple) else k: v for k, v in config.shapes.items()}
+        wrong = {name: (s[name], got[name]) for name in got if name in s and s[name] != got[name]}
+        if wrong:
+            raise InputError("observation shapes no ObservationConfig gives: "
+                             + "; ".join(f"{n} {list(a)} (would be {list(b)})" for n, (a, b) in wrong.items()))
+        return config
+
+    @property
     def shapes(self) -> dict[Any, tuple[int, ...]]:
         """Key -> shape of every observation field (nested keys as tuples)."""
         return {
             "bev": (self.history, BEV_CHANNELS, self.bev_rows, self.bev_cols),
-            "agents": (self.agents_count, self.history, AGENT_FEATURES),
+            "agents": (self.agents_count, self.history, self.agent_features),
             "map": (self.map_lanes, self.map_points, MAP_FEATURES),
             "ego": (self.history, EGO_FEATURES),
             ("nav", "command"): (N_COMMANDS,),

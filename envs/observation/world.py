@@ -16,6 +16,7 @@ import numpy as np
 
 from envs.observation.config import ACCEL_CLIP, LATERAL_OFFSET_CLIP, SPEED_CLIP, YAW_RATE_CLIP
 from envs.observation.geometry import clamp
+from envs.observation.intent import intent_one_hots
 
 # Footprint template in units of (length, width): 1 m x 0.5 m spacing for a 5 m x 2 m car (cells: 2 m x 1 m).
 _FOOTPRINT_U = np.stack(
@@ -45,6 +46,7 @@ class WorldFrame:
     foot_local: tuple[np.ndarray, np.ndarray] | None = None  # vehicle-frame footprint x, y [N, F] (m), from sizes
     n_boxes: int = 0  # N + O
     state_rows: list[tuple[float, ...]] | None = None  # `states` as python rows (agent distances, agents_world)
+    intents: np.ndarray | None = None  # [N, 3] turn intent one-hots (left, straight, right); only with `intent_radius`
 
 
 def state_rows(objects: Any) -> list[tuple[float, float, float, float, float]]:
@@ -115,8 +117,9 @@ class WorldRecorder:
             self._alive.append(vehicle)
         return self._ids[key]
 
-    def snapshot(self, env: Any, previous: WorldFrame | None) -> WorldFrame:
-        """The world now; `previous`: the frame of the last policy step (None at reset)."""
+    def snapshot(self, env: Any, previous: WorldFrame | None, intent_radius: float | None = None) -> WorldFrame:
+        """The world now; `previous`: the frame of the last policy step (None at reset). With
+        `intent_radius` [m], also the turn intents of the vehicles within that distance of the ego."""
         ego = env.vehicle
         heading = float(ego.heading)
         speed = float(ego.speed)
@@ -168,8 +171,14 @@ class WorldRecorder:
         else:
             obstacles, obstacle_sizes = self._no_obstacles
             footprint_x, footprint_y, velocity = (footprint_x.ravel(),), (footprint_y.ravel(),), (states[:, 3:5],)
+        intents = None
+        if intent_radius is not None:
+            r2 = intent_radius * intent_radius
+            near = [(r[0] - x) ** 2 + (r[1] - y) ** 2 <= r2 for r in rows]
+            intents = intent_one_hots(others, env.road.network, near)
         return WorldFrame(
             ego_state, ego_features, ids, states, sizes, obstacles, obstacle_sizes, row_of,
             footprint_x, footprint_y, velocity,
             id_list=id_list, foot_local=foot_local, n_boxes=len(rows) + len(obstacles), state_rows=rows,
+            intents=intents,
         )

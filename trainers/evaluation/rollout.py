@@ -20,12 +20,16 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from envs import make_env
 from envs.demonstrator import make_demonstrator
+from envs.observation import ObservationConfig
 from envs.scenarios import get_scenario
 from envs.simulator import ego_frame_to_world, enable_headless_rendering, lead_gap, unwrapped_env
+from expertad.errors import InputError
 from policies import load_policy
+from policies.checkpoint import CheckpointError, load_checkpoint
 from trainers.evaluation.metrics import EpisodeRecord, offroad_events, time_to_collision
 
-__all__ = ["PolicySpec", "EpisodeTask", "Frame", "make_eval_env", "load_checkpoint_policy", "run_episode"]
+__all__ = ["PolicySpec", "EpisodeTask", "Frame", "make_eval_env", "checkpoint_obs_config", "load_checkpoint_policy",
+           "run_episode"]
 
 
 @dataclass(frozen=True)
@@ -58,8 +62,9 @@ class Frame:
     t: float = 0.0
 
 
-def make_eval_env(scenario: str, seed: int, overrides: dict[str, Any], render: bool = False):
-    env = make_env(scenario, seed=seed, overrides=dict(overrides) or None)
+def make_eval_env(scenario: str, seed: int, overrides: dict[str, Any], render: bool = False,
+                  obs_config: ObservationConfig | None = None):
+    env = make_env(scenario, seed=seed, overrides=dict(overrides) or None, obs_config=obs_config)
     if render:
         enable_headless_rendering(unwrapped_env(env))
     return env
@@ -73,6 +78,22 @@ _POLICY_CACHE: dict[tuple[str, int, int], Any] = {}
 def _cache_key(path: str) -> tuple[str, int, int]:
     stat = os.stat(path)
     return (os.path.abspath(path), stat.st_mtime_ns, stat.st_size)
+
+
+_OBS_CONFIG_CACHE: dict[tuple[str, int, int], ObservationConfig] = {}
+
+
+def checkpoint_obs_config(path: str) -> ObservationConfig:
+    """The observation a checkpoint's model reads (its `obs_spec`: sizes, the agents' turn intent), so
+    that its episodes run in envs that build it; cached per process."""
+    key = _cache_key(path)
+    if key not in _OBS_CONFIG_CACHE:
+        _tensors, meta = load_checkpoint(path)
+        try:
+            _OBS_CONFIG_CACHE[key] = ObservationConfig.from_shapes(meta["obs_spec"])
+        except InputError as err:
+            raise CheckpointError(f"{path}: {err}") from None
+    return _OBS_CONFIG_CACHE[key]
 
 
 def load_checkpoint_policy(path: str, env):
@@ -132,7 +153,8 @@ def run_episode(task: EpisodeTask, on_frame: Callable[[Frame, Any], None] | None
     render = on_frame is not None
     torch.manual_seed(task.seed)  # --sample draws are reproducible per episode
     scenario = get_scenario(task.scenario)
-    env = make_eval_env(task.scenario, task.seed, dict(task.overrides), render=render)
+    obs_config = checkpoint_obs_config(task.policy.path) if task.policy.kind == "checkpoint" else None
+    env = make_eval_env(task.scenario, task.seed, dict(task.overrides), render=render, obs_config=obs_config)
     try:
         uw = unwrapped_env(env)
         td = env.reset()

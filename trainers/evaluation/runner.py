@@ -25,6 +25,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from envs.dataset import DatasetError, load_dataset
+from envs.observation import ObservationConfig
 from envs.parallel import map_tasks
 from envs.scenarios import get_scenario, scenario_definition
 from expertad.errors import InputError
@@ -32,7 +33,14 @@ from policies.checkpoint import CheckpointError, load_checkpoint
 from trainers.common.pools import stop_pool
 from trainers.evaluation.metrics import EpisodeRecord, aggregate_policy, paired_comparison
 from trainers.evaluation.open_loop import OpenLoopMetrics
-from trainers.evaluation.rollout import EpisodeTask, PolicySpec, load_checkpoint_policy, make_eval_env, run_episode
+from trainers.evaluation.rollout import (
+    EpisodeTask,
+    PolicySpec,
+    checkpoint_obs_config,
+    load_checkpoint_policy,
+    make_eval_env,
+    run_episode,
+)
 
 __all__ = [
     "EvalInputError",
@@ -62,18 +70,19 @@ def validate_checkpoints(paths: Sequence[str], scenario: str, seed: int, overrid
     Returns one message per bad checkpoint, so a bad one never hides the problems of the next.
     """
     errors: list[str] = []
-    env = None
+    envs: dict[ObservationConfig, Any] = {}  # one env per observation the checkpoints read
     try:
         for path in paths:
             try:
                 load_checkpoint(path)  # file-level problems first: no env needed to find them
-                if env is None:
-                    env = make_eval_env(scenario, seed, overrides)
-                load_checkpoint_policy(path, env)  # model_cfg, obs spec against the env, weights
+                obs_config = checkpoint_obs_config(path)
+                if obs_config not in envs:
+                    envs[obs_config] = make_eval_env(scenario, seed, overrides, obs_config=obs_config)
+                load_checkpoint_policy(path, envs[obs_config])  # model_cfg, obs spec against the env, weights
             except CheckpointError as err:
                 errors.append(one_line(str(err)))
     finally:
-        if env is not None:
+        for env in envs.values():
             env.close()
     return errors
 

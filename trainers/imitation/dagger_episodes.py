@@ -20,6 +20,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from envs import make_env
 from envs.dataset import add_bc_targets
+from envs.observation import ObservationConfig
 from policies import core_of, make_actor_critic_from_config, model_of, obs_shapes_of_config
 from policies.models import model_config
 from trainers.objectives.bc import bc_view
@@ -41,7 +42,8 @@ def labelled_episode(actor, scenario: str, seed: int, max_steps: int, gamma: flo
     """(training view, {"crashed", "agree", "steps"}) of one deterministic roll-out of `actor` (in
     eval mode) on `scenario` with env seed `seed`, labelled by the `demonstrator` kind
     (envs.demonstrator.make_demonstrator); targets as in `dagger_rollouts`."""
-    env = make_env(scenario, seed=int(seed), expert_labels=True, demonstrator=demonstrator)
+    obs_config = ObservationConfig.from_shapes(obs_shapes_of_config(core_of(actor).model_config))  # what it reads
+    env = make_env(scenario, seed=int(seed), expert_labels=True, demonstrator=demonstrator, obs_config=obs_config)
     try:
         roll = episode_rollout(env, actor, max_steps)
     finally:

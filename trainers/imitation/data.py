@@ -11,9 +11,10 @@ from tensordict import TensorDict, TensorDictBase
 
 from envs.collect import collect, stale_scenarios
 from envs.dataset import DatasetError, load_dataset, read_manifest
+from expertad.contract import OBS_KEYS, key_name
 from trainers.objectives.bc import BC_KEYS, TARGET_KEYS, bc_view
 
-__all__ = ["BCData", "ensure_default_dataset", "make_bc_data", "epoch_batches"]
+__all__ = ["BCData", "ensure_default_dataset", "data_obs_shapes", "make_bc_data", "epoch_batches"]
 
 
 class BCData:
@@ -80,6 +81,25 @@ def _data_paths(cfg) -> list[Path]:
     if isinstance(path, str):
         return [Path(path)]
     return [Path(str(p)) for p in path]
+
+
+def data_obs_shapes(cfg) -> dict[str, tuple[int, ...]]:
+    """The per-sample observation shapes (policies.OBS_KEYS, dotted names) the manifests of `data.path`
+    record: what the model reads where its config does not set the sizes. DatasetError where two
+    datasets listed disagree."""
+    names = [key_name(k) for k in OBS_KEYS]
+    shapes: dict[str, tuple[int, ...]] = {}
+    first = None
+    for path in _data_paths(cfg):
+        fields = read_manifest(path).get("fields") or {}
+        here = {n: tuple(fields[n]["shape"]) for n in names if n in fields}
+        if first is None:
+            first, shapes = path, here
+        elif here != shapes:
+            diff = sorted(n for n in set(here) | set(shapes) if here.get(n) != shapes.get(n))
+            raise DatasetError(f"datasets {str(first)!r} and {str(path)!r} hold different observations: "
+                               + "; ".join(f"{n} {list(shapes.get(n) or [])} / {list(here.get(n) or [])}" for n in diff))
+    return shapes
 
 
 def make_bc_data(cfg, obs_shapes: Mapping) -> tuple[BCData, TensorDict, dict[str, Any]]:

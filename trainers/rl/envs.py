@@ -9,6 +9,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import SerialEnv
 
 from envs.make import env_factory as default_env_factory
+from envs.observation import ObservationConfig
 from trainers.common.threads import keeping_thread_count
 
 __all__ = ["scenario_list", "env_overrides", "make_env_fns", "make_probe_env_fn", "serial_env", "ThreadKeepingSerialEnv"]
@@ -35,9 +36,10 @@ def env_overrides(cfg) -> dict[str, Any]:
     return OmegaConf.to_container(overrides, resolve=True) if isinstance(overrides, DictConfig) else dict(overrides or {})
 
 
-def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None) -> list[Callable[[], Any]]:
+def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None, obs_config=None) -> list[Callable[[], Any]]:
     """One picklable single-env constructor per env slot k = worker * envs_per_worker + j;
-    slot k drives scenarios[k % len(scenarios)] with seed `seed + 1000 k`."""
+    slot k drives scenarios[k % len(scenarios)] with seed `seed + 1000 k`. `obs_config`: the
+    observation the policy reads (envs.ObservationConfig; None or the default: not passed on)."""
     factory = default_env_factory if env_factory is None else env_factory  # one torch thread, then make_env
     scenarios = scenario_list(cfg)
     overrides = env_overrides(cfg)
@@ -48,6 +50,8 @@ def _env_slot_fns(cfg, env_factory: Callable[..., Any] | None) -> list[Callable[
     lane_shaping = float(cfg.env.get("lane_shaping", 0.0))
     if lane_shaping > 0:
         extra["lane_shaping"] = lane_shaping
+    if obs_config is not None and obs_config != ObservationConfig():
+        extra["obs_config"] = obs_config
     if float(cfg.loss.get("teacher_coeff", 0.0)) > 0:  # the teacher term: label every visited state
         extra.update(expert_labels=True, demonstrator=str(cfg.env.get("teacher", "rule")))
     return [
@@ -70,16 +74,16 @@ def serial_env(fns: Sequence[Callable[[], Any]]):
     return ThreadKeepingSerialEnv(len(fns), list(fns))
 
 
-def make_env_fns(cfg, env_factory: Callable[..., Any] | None = None) -> list[Callable[[], Any]]:
+def make_env_fns(cfg, env_factory: Callable[..., Any] | None = None, obs_config=None) -> list[Callable[[], Any]]:
     """One picklable env constructor per collector worker. With `collector.envs_per_worker` n > 1,
     a worker's env is a SerialEnv of n slots (batch [n]); with n = 1 it is the single env itself."""
-    slots = _env_slot_fns(cfg, env_factory)
+    slots = _env_slot_fns(cfg, env_factory, obs_config)
     n = int(cfg.collector.envs_per_worker)
     if n == 1:
         return slots
     return [functools.partial(serial_env, slots[w * n : (w + 1) * n]) for w in range(len(slots) // n)]
 
 
-def make_probe_env_fn(cfg, env_factory: Callable[..., Any] | None = None) -> Callable[[], Any]:
+def make_probe_env_fn(cfg, env_factory: Callable[..., Any] | None = None, obs_config=None) -> Callable[[], Any]:
     """A single (unbatched) env of slot 0: the specs the policy is built from."""
-    return _env_slot_fns(cfg, env_factory)[0]
+    return _env_slot_fns(cfg, env_factory, obs_config)[0]

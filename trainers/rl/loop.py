@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from expertad.contract import OBS_KEYS
 from envs.exits import signals_seen
+from envs.observation import ObservationConfig
 from expertad.functional import expert_load
 from policies import core_of, load_policy, make_actor_critic, model_of, policy_from_checkpoint, save_policy
 from policies.checkpoint import get_rng_state, load_checkpoint, set_rng_state
@@ -90,8 +91,10 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
     config_dict = plain_config(cfg)
 
     # ---------------------------------------------------------------- policy
-    env_fns = make_env_fns(cfg, env_factory)
-    probe_env = make_probe_env_fn(cfg, env_factory)()  # one env's specs for the policy; closed before the workers start
+    # the observation the init checkpoint's model reads (its sizes, the agents' turn intent); default from scratch
+    obs_config = ObservationConfig.from_shapes(source_meta["obs_spec"]) if source_meta is not None else None
+    env_fns = make_env_fns(cfg, env_factory, obs_config)
+    probe_env = make_probe_env_fn(cfg, env_factory, obs_config)()  # one env's specs for the policy; closed before the workers start
     try:
         if source is not None:
             actor, critic = policy_from_checkpoint(source, source_tensors, source_meta, probe_env)
