@@ -145,3 +145,76 @@ def test_arrival_is_reached_and_sticky(name, action):
     assert arrived[first:].all() and not arrived[:first].any()
     assert (nxt["route_progress"][first:] == 1).all() and (nxt["route_progress"][:first] < 1).all()
     assert not rollout["arrived"][0].item() and rollout["route_progress"][0].item() == 0.0
+
+
+# ----------------------------------------------------------------------------- the agents' turn intent
+
+
+def _junction_road():
+    """a -> b (50 m along +x), then b -> l (towards world -y: the driver's left), b -> r, b -> s."""
+    from highway_env.road.lane import StraightLane
+    from highway_env.road.road import Road, RoadNetwork
+
+    net = RoadNetwork()
+    net.add_lane("a", "b", StraightLane([0, 0], [50, 0]))
+    net.add_lane("b", "l", StraightLane([50, 0], [50, -60]))
+    net.add_lane("b", "r", StraightLane([50, 0], [50, 60]))
+    net.add_lane("b", "s", StraightLane([50, 0], [120, 0]))
+    return Road(net)
+
+
+@pytest.mark.parametrize("destination, x, expected", [
+    ("l", 40.0, "left"), ("r", 40.0, "right"), ("s", 40.0, "straight"),
+    ("l", -20.0, "straight"),  # the turn is 70 m ahead, beyond the 50 m horizon
+])
+def test_turn_intent_follows_the_planned_route(destination, x, expected):
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from envs.observation.intent import INTENT_LEFT, INTENT_RIGHT, INTENT_STRAIGHT, turn_intent
+
+    road = _junction_road()
+    v = IDMVehicle(road, [x, 0], heading=0.0, speed=10.0)
+    v.plan_route_to(destination)
+    names = {INTENT_LEFT: "left", INTENT_STRAIGHT: "straight", INTENT_RIGHT: "right"}
+    assert names[turn_intent(v, road.network)] == expected
+    v.route = []  # no plan beyond its lane: what the lane does
+    assert turn_intent(v, road.network) == INTENT_STRAIGHT
+
+
+def test_agent_intent_adds_three_features_and_changes_nothing_else():
+    from envs.observation import ObservationConfig
+
+    plain = make_env("intersection", seed=4)
+    told = make_env("intersection", seed=4, obs_config=ObservationConfig(agent_intent=True))
+    a, b = plain.reset(), told.reset()
+    seen_turns = set()
+    for step in range(6):
+        assert b["agents"].shape == (8, 4, 10) and a["agents"].shape == (8, 4, 7)
+        assert torch.equal(b["agents"][..., :7], a["agents"])
+        for key in ("bev", "map", "ego", ("nav", "ref_points"), "action_mask"):
+            assert torch.equal(a[key], b[key]), key
+        intent = b["agents"][..., 7:]
+        present = b["agents"][..., 0] > 0
+        # one-hot where an agent is present (all within the intent radius here), zero where absent
+        assert torch.equal(intent.sum(-1), present.float())
+        seen_turns |= {int(i) for i in intent[present].argmax(-1).tolist()}
+        assert told.observation_spec["agents"].is_in(b["agents"])
+        action = torch.tensor(Action.IDLE if step % 2 else Action.SLOWER)
+        a = plain.step(a.set("action", action))["next"]
+        b = told.step(b.set("action", action.clone()))["next"]
+    assert len(seen_turns) >= 2, seen_turns  # intersection's vehicles do not all go straight
+
+
+def test_observation_config_from_shapes_round_trips_and_names_bad_shapes():
+    from envs.observation import ObservationConfig
+    from expertad.errors import InputError
+
+    for config in (ObservationConfig(), ObservationConfig(agent_intent=True), ObservationConfig(agents_count=5, history=3)):
+        assert ObservationConfig.from_shapes(config.shapes) == config
+    shapes = dict(ObservationConfig().shapes)
+    shapes["agents"] = (8, 4, 9)
+    with pytest.raises(InputError, match="agents has 9 features, expected 7 or 10"):
+        ObservationConfig.from_shapes(shapes)
+    shapes["agents"], shapes["ego"] = (8, 4, 7), (4, 5)
+    with pytest.raises(InputError, match=r"ego \[4, 5\] \(would be \[4, 6\]\)"):
+        ObservationConfig.from_shapes(shapes)

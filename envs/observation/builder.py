@@ -41,9 +41,6 @@ class ObservationBuilder:
         self.navigator = Navigator(c)
         # per agent feature 1..4 (x, y, vx, vy): the clip bound
         self._agent_bounds = np.array([POSITION_CLIP, POSITION_CLIP, VELOCITY_CLIP, VELOCITY_CLIP])
-        # turn intents (features 7..9) of the vehicles that can be agents: no farther than any agent can be
-        # (the K nearest are taken from every vehicle, so the radius is the position clip's diagonal)
-        self._intent_radius = POSITION_CLIP * math.sqrt(2) if c.agent_intent else None
 
     # ------------------------------------------------------------------ episode bookkeeping
     def reset(self, env: Any) -> dict[str, np.ndarray]:
@@ -52,7 +49,7 @@ class ObservationBuilder:
         self.frames.clear()
         self.recorder.reset(1.0 / float(env.config["policy_frequency"]))
         self.navigator.reset(env)
-        frame = self.recorder.snapshot(env, previous=None, intent_radius=self._intent_radius)
+        frame = self.recorder.snapshot(env, previous=None, intent=self.config.agent_intent)
         for _ in range(self.config.history):
             self.frames.append(frame)
         return self._observe(env)
@@ -61,7 +58,7 @@ class ObservationBuilder:
         """Record the current world state and return the observation (call once per policy step)."""
         if self.lanes is None:
             raise RuntimeError("ObservationBuilder.build called before reset")
-        self.frames.append(self.recorder.snapshot(env, previous=self.frames[-1], intent_radius=self._intent_radius))
+        self.frames.append(self.recorder.snapshot(env, previous=self.frames[-1], intent=self.config.agent_intent))
         return self._observe(env)
 
     @property

@@ -73,11 +73,10 @@ def turn_intent(vehicle: Any, network: Any, horizon: float = INTENT_HORIZON) -> 
     return INTENT_STRAIGHT
 
 
-def intent_one_hots(vehicles: list[Any], network: Any, near: list[bool]) -> np.ndarray:
-    """[N, 3] one-hot intents (left, straight, right) of `vehicles`; rows where `near` is False (too far
-    from the ego to be an agent) stay zero, unread."""
+def intent_one_hots(vehicles: list[Any], network: Any) -> np.ndarray:
+    """[N, 3] one-hot intents (left, straight, right) of `vehicles` (all of them: any can be one of the K
+    nearest, now or in a later frame's history)."""
     out = np.zeros((len(vehicles), 3))
-    for row, (v, is_near) in enumerate(zip(vehicles, near)):
-        if is_near:
-            out[row, turn_intent(v, network)] = 1.0
+    for row, v in enumerate(vehicles):
+        out[row, turn_intent(v, network)] = 1.0
     return out

@@ -46,7 +46,7 @@ class WorldFrame:
     foot_local: tuple[np.ndarray, np.ndarray] | None = None  # vehicle-frame footprint x, y [N, F] (m), from sizes
     n_boxes: int = 0  # N + O
     state_rows: list[tuple[float, ...]] | None = None  # `states` as python rows (agent distances, agents_world)
-    intents: np.ndarray | None = None  # [N, 3] turn intent one-hots (left, straight, right); only with `intent_radius`
+    intents: np.ndarray | None = None  # [N, 3] turn intent one-hots (left, straight, right); only with `intent`
 
 
 def state_rows(objects: Any) -> list[tuple[float, float, float, float, float]]:
@@ -117,9 +117,9 @@ class WorldRecorder:
             self._alive.append(vehicle)
         return self._ids[key]
 
-    def snapshot(self, env: Any, previous: WorldFrame | None, intent_radius: float | None = None) -> WorldFrame:
-        """The world now; `previous`: the frame of the last policy step (None at reset). With
-        `intent_radius` [m], also the turn intents of the vehicles within that distance of the ego."""
+    def snapshot(self, env: Any, previous: WorldFrame | None, intent: bool = False) -> WorldFrame:
+        """The world now; `previous`: the frame of the last policy step (None at reset). With `intent`,
+        also every other vehicle's turn intent (envs/observation/intent.py)."""
         ego = env.vehicle
         heading = float(ego.heading)
         speed = float(ego.speed)
@@ -171,11 +171,7 @@ class WorldRecorder:
         else:
             obstacles, obstacle_sizes = self._no_obstacles
             footprint_x, footprint_y, velocity = (footprint_x.ravel(),), (footprint_y.ravel(),), (states[:, 3:5],)
-        intents = None
-        if intent_radius is not None:
-            r2 = intent_radius * intent_radius
-            near = [(r[0] - x) ** 2 + (r[1] - y) ** 2 <= r2 for r in rows]
-            intents = intent_one_hots(others, env.road.network, near)
+        intents = intent_one_hots(others, env.road.network) if intent else None
         return WorldFrame(
             ego_state, ego_features, ids, states, sizes, obstacles, obstacle_sizes, row_of,
             footprint_x, footprint_y, velocity,
