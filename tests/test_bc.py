@@ -439,3 +439,26 @@ def test_dagger_backend_keys_reach_the_rollouts(tiny_data, tmp_path, monkeypatch
                       "dagger.episodes=1", "dagger.epochs=1", "dagger.max_steps=2", "dagger.scenarios=[highway]",
                       "dagger.workers=2", "dagger.ray_address=auto", *TINY))
     assert seen["backend"] == "local" and seen["workers"] == 2 and seen["ray_address"] == "auto"
+
+
+def test_a_dataset_with_the_turn_intent_trains_a_model_that_reads_it_and_evaluates(tmp_path):
+    """expertad-collect --agent-intent -> BC sizes its model from the data (agents [K, T, 10]), DAgger's
+    roll-outs and the closed-loop check build envs with that observation, and so does evaluation."""
+    from envs.collect import collect
+    from trainers.evaluation.rollout import EpisodeTask, PolicySpec, run_episode
+
+    data = tmp_path / "intent"
+    manifest = collect(["highway"], episodes=2, seed=0, out=str(data), progress=False, agent_intent=True)
+    assert manifest["fields"]["agents"]["shape"] == [8, 4, 10] and manifest["agent_intent"] is True
+    run = tmp_path / "run"
+    bc.train(make_cfg(f"data.path={data}", f"run_dir={run}", "train.epochs=1", "dagger.rounds=1", "dagger.episodes=1",
+                      "dagger.max_steps=3", "dagger.epochs=1", "dagger.scenarios=[highway]", "dagger.eval_episodes=1",
+                      "+env.overrides.duration=3", *TINY))
+    _, meta = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert meta["obs_spec"]["agents"] == [8, 4, 10] and meta["model_cfg"]["agent_features"] == 10
+    record = run_episode(EpisodeTask(PolicySpec("intent", "checkpoint", str(run / "checkpoints" / "last.pt")),
+                                     "highway", 5, (("duration", 2),)))
+    assert record.steps >= 1
+    # a model config that sets the sizes keeps them, and the data must fit
+    with pytest.raises(DatasetError, match=r"field 'agents' has shape \[8, 4, 10\], the model expects \[8, 4, 7\]"):
+        bc.train(make_cfg(f"data.path={data}", f"run_dir={tmp_path / 'other'}", "+model.agent_features=7", *TINY))

@@ -238,12 +238,12 @@ def make_cfg(run_dir, *overrides):
     return compose_config("ppo_finetune", base + list(overrides))
 
 
-def write_bc_checkpoint(path):
+def write_bc_checkpoint(path, obs_shapes=None):
     from policies import make_actor_critic_from_config, save_policy
     from expertad.contract import DEFAULT_OBS_SHAPES
 
     torch.manual_seed(123)
-    actor, _ = make_actor_critic_from_config(TINY_MODEL, DEFAULT_OBS_SHAPES)
+    actor, _ = make_actor_critic_from_config(TINY_MODEL, obs_shapes or DEFAULT_OBS_SHAPES)
     save_policy(path, actor, kind="bc", counters={"epochs": 1}, config={"note": "test"})
     return actor
 
@@ -355,6 +355,19 @@ def test_failing_env_stops_training_and_keeps_the_last_checkpoint(tmp_path):
     _, meta = load_checkpoint(ckpt_dir / "last.pt", kind="ppo")
     assert meta["counters"]["frames"] == FPB  # the iteration before the failure
     assert not [p for p in ckpt_dir.iterdir() if p.suffix == ".tmp"]
+
+
+def test_an_init_checkpoint_that_reads_the_turn_intent_gets_envs_that_build_it(tmp_path):
+    from envs.observation import ObservationConfig
+    from policies.checkpoint import load_checkpoint
+    from trainers.ppo_finetune import train
+
+    init = tmp_path / "bc.pt"
+    write_bc_checkpoint(init, {**ObservationConfig(agent_intent=True).shapes, "action_mask": (5,)})
+    summary = train(make_cfg(tmp_path / "run", f"init={init}", f"train.total_frames={FPB}"))
+    assert summary["counters"]["frames"] == FPB
+    _, meta = load_checkpoint(tmp_path / "run" / "checkpoints" / "last.pt")
+    assert meta["obs_spec"]["agents"] == [8, 4, 10]
 
 
 def test_a_rollout_failure_after_a_signal_is_the_interrupt(tmp_path):

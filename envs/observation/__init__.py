@@ -13,6 +13,7 @@ Modules, by what they build:
 - `lanes`: lane centre-lines sampled once per road into a tiled `LaneCache`; `lane_pool`: the per-process
   pool that shares one cache between roads of the same geometry (highway-env rebuilds the road every reset);
 - `world`: `WorldRecorder`, the world state of one policy step as a `WorldFrame` (vehicle ids, footprints);
+  `intent`: the other vehicles' turn intent (only with `ObservationConfig.agent_intent`);
 - `bev`: `BevRasterizer`, the `bev` field; `navigation`: `Navigator`, the route, `nav.command` and
   `nav.ref_points`;
 - `builder`: `ObservationBuilder`, which keeps the last T frames and builds `ego`, `agents` and `map`.
@@ -36,7 +37,9 @@ Fields (float32, shapes with the default `ObservationConfig`):
 - `agents` [K=8, T=4, F=7]: the K nearest other vehicles at t (sorted by distance), over frames t-3..t:
   [present {0, 1}, x m, y m, vx m/s, vy m/s, cos h, sin h] in the current ego frame (v is the agent's own
   velocity expressed in ego axes, not relative). x, y clipped to [-100, 100] m, v to [-50, 50] m/s.
-  Absent rows (no vehicle, or the vehicle was not there in that frame) are all zero.
+  Absent rows (no vehicle, or the vehicle was not there in that frame) are all zero. With
+  `ObservationConfig(agent_intent=True)` F=10: features 7..9 are the vehicle's turn intent at that frame,
+  one-hot [left, straight, right] (`intent`: what a turn indicator shows, from its planned route).
 - `map` [M=6, P=12, F=5]: the M lanes nearest the ego (within `map_radius` m); per lane P centre-line
   points every 5 m from -10 m to +45 m along the lane, measured from the ego's projection onto it:
   [valid {0, 1}, x m, y m, cos h, sin h]; x, y clipped to [-100, 100] m. Points beyond a lane's ends and
