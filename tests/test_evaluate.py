@@ -166,9 +166,17 @@ def test_missing_truncated_and_foreign_files_all_reported_before_running(tmp_pat
 
 
 def test_incompatible_observation_spec(tmp_path, capsys):
-    other = _save_small_policy(tmp_path / "six_agents.pt", {"agents": (6, 4, 7)}, num_agents=6)
+    other = _save_small_policy(tmp_path / "nine_features.pt", {"agents": (8, 4, 9)}, agent_features=9)
     code = main(["--checkpoint", str(other), "--scenarios", "highway", *SHORT])
-    _one_line_error(capsys, code, "six_agents.pt", "agents")
+    _one_line_error(capsys, code, "nine_features.pt", "agents has 9 features, expected 7 or 10")
+
+
+def test_a_checkpoint_of_other_observation_sizes_runs_in_envs_of_its_sizes(tmp_path, capsys):
+    """6 agent slots instead of 8: each checkpoint's episodes run in envs that build its observation."""
+    other = _save_small_policy(tmp_path / "six_agents.pt", {"agents": (6, 4, 7)}, num_agents=6)
+    code = main(["--checkpoint", str(other), "--checkpoint", str(_save_small_policy(tmp_path / "eight.pt")),
+                 "--scenarios", "highway", "--episodes", "1", *SHORT])
+    assert code == 0, capsys.readouterr().err
 
 
 def test_incompatible_model_weights(tmp_path, capsys, checkpoint):
