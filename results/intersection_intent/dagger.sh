@@ -3,7 +3,7 @@
 # data, 40 BC epochs (as scaling.sh, seed $1, default 1), then 6 DAgger rounds on intersection in the same command (12 learner
 # roll-outs a round labelled by the teacher, 3 epochs on the aggregate, a 10-episode closed-loop check after the
 # BC epochs and each round: best.pt); then best.pt and last.pt on the test seeds 1000-1049, paired with
-# intent250_s1 (the same run without the rounds). Frozen worktree /work/wt_s7b.
+# intent250_s$S (the same run without the rounds). Frozen worktree /work/wt_s7b.
 . /work/main/.venv/bin/activate
 cd /work/wt_s7b; export PYTHONPATH=/work/wt_s7b
 R=/work/main/runs/intent; OUT=/work/main/results/intersection_intent; D=/work/main/data; S=${1:-1}
