@@ -441,7 +441,7 @@ def test_dagger_backend_keys_reach_the_rollouts(tiny_data, tmp_path, monkeypatch
     assert seen["backend"] == "local" and seen["workers"] == 2 and seen["ray_address"] == "auto"
 
 
-def test_a_dataset_with_the_turn_intent_trains_a_model_that_reads_it_and_evaluates(tmp_path):
+def test_a_dataset_with_the_turn_intent_trains_a_model_that_reads_it_and_evaluates(tmp_path, tiny_data):
     """expertad-collect --agent-intent -> BC sizes its model from the data (agents [K, T, 10]), DAgger's
     roll-outs and the closed-loop check build envs with that observation, and so does evaluation."""
     from envs.collect import collect
@@ -462,3 +462,16 @@ def test_a_dataset_with_the_turn_intent_trains_a_model_that_reads_it_and_evaluat
     # a model config that sets the sizes keeps them, and the data must fit
     with pytest.raises(DatasetError, match=r"field 'agents' has shape \[8, 4, 10\], the model expects \[8, 4, 7\]"):
         bc.train(make_cfg(f"data.path={data}", f"run_dir={tmp_path / 'other'}", "+model.agent_features=7", *TINY))
+    # datasets of two observations are not mixed, and one without an observation field is named
+    with pytest.raises(DatasetError, match=r"hold different observations: agents \[8, 4, 7\] / \[8, 4, 10\]"):
+        bc.train(make_cfg(f"data.path=[{tiny_data},{data}]", f"run_dir={tmp_path / 'mixed'}", *TINY))
+    import json
+    import shutil
+
+    broken = tmp_path / "no_map"
+    shutil.copytree(data, broken)
+    manifest = json.loads((broken / "manifest.json").read_text())
+    del manifest["fields"]["map"]
+    (broken / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(DatasetError, match=r"field 'map' \(an observation the model reads\) is missing"):
+        bc.train(make_cfg(f"data.path={broken}", f"run_dir={tmp_path / 'broken'}", *TINY))

@@ -92,7 +92,11 @@ def data_obs_shapes(cfg) -> dict[str, tuple[int, ...]]:
     first = None
     for path in _data_paths(cfg):
         fields = read_manifest(path).get("fields") or {}
-        here = {n: tuple(fields[n]["shape"]) for n in names if n in fields}
+        missing = [n for n in names if n not in fields]
+        if missing:
+            raise DatasetError(f"{str(path)!r}: field {missing[0]!r} (an observation the model reads) is missing "
+                               f"from the dataset")
+        here = {n: tuple(fields[n]["shape"]) for n in names}
         if first is None:
             first, shapes = path, here
         elif here != shapes:
