@@ -80,3 +80,46 @@ def test_single_step_rows():
     with torch.no_grad():
         expected = critic.net(torch.cat([data.get(("next", "obs")), data.get(("next", "nav", "pts")).flatten(-2)], -1))
     torch.testing.assert_close(data.get(("next", "state_value")), expected)
+
+
+def test_collected_root_values_leave_only_the_new_next_observations_to_the_critic():
+    critic = CountingCritic()
+    stock_data, ours = trajectories(), trajectories()
+    GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False, deactivate_vmap=True)(stock_data)
+    with torch.no_grad():  # what the actor's collection pass leaves in the batch
+        ours.set("actor_state_value", critic.net(torch.cat([ours.get("obs"), ours.get(("nav", "pts")).flatten(-2)], -1)))
+    critic.rows = 0
+    adv = BatchAdvantage(GAE(gamma=0.99, lmbda=0.95, value_network=None, average_gae=False), critic,
+                         collected_value_key="actor_state_value")
+    adv(ours)
+    for key in ("state_value", ("next", "state_value"), "advantage", "value_target"):
+        torch.testing.assert_close(ours.get(key), stock_data.get(key), rtol=0, atol=1e-6)
+    assert critic.rows == adv.last_passes == 3 + 2  # the last step of every row and the two resets
+
+
+def test_recompute_never_reads_the_collected_values():
+    # after the first epoch the weights have moved: the collected values are stale, and recompute
+    # must evaluate every root again (here they are wrong on purpose)
+    critic = CountingCritic()
+    stock_data, ours = trajectories(), trajectories()
+    GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=False, deactivate_vmap=True)(stock_data)
+    ours.set("actor_state_value", torch.full((3, 7, 1), 100.0))
+    adv = BatchAdvantage(GAE(gamma=0.99, lmbda=0.95, value_network=None, average_gae=False), critic,
+                         collected_value_key="actor_state_value")
+    adv.recompute(ours)
+    torch.testing.assert_close(ours.get("advantage"), stock_data.get("advantage"), rtol=0, atol=1e-6)
+    assert adv.last_passes == 21 + 3 + 2
+    # and the first call uses them (which is why it must only be given current ones)
+    adv(ours)
+    assert not torch.allclose(ours.get("advantage"), stock_data.get("advantage"))
+
+
+def test_root_values_of_another_shape_are_refused():
+    critic = CountingCritic()
+    data = trajectories()
+    try:
+        write_gae_values(critic, data, root_values=torch.zeros(3, 6, 1))
+    except ValueError as err:
+        assert "(3, 6, 1)" in str(err) and "(3, 7)" in str(err)
+    else:
+        raise AssertionError("root values of the wrong shape were accepted")

@@ -10,7 +10,8 @@ one thread, medians:
                the expert with a token MLP and an FFN after its MHCA (`model.expert_token_mlp=true`,
                the shipped checkpoints' model);
   same model   the current code on that same model: what the code alone gains;
-  current      the current code (trainers/rl/values.py: one pass over the distinct observations;
+  current      the current code (trainers/rl/values.py: the roots' values of the collection, a
+               critic pass over the next observations that follow no root;
                fused Adam / AdamW; minibatches without the `next` observations; foreach clipping)
                on the default model: the paper's embedding F_expert = Norm(FC(x)), then MHCA and
                the FFN;
@@ -46,7 +47,7 @@ import torch
 from torchrl.objectives.value import GAE
 
 from expertad.errors import InputError
-from policies import make_actor_critic, make_actor_critic_from_config, model_of, obs_shapes_of_config
+from policies import ACTOR_VALUE_KEY, make_actor_critic, make_actor_critic_from_config, model_of, obs_shapes_of_config
 from policies.models import model_config
 from trainers.common.cli import compose_config
 from trainers.imitation.data import epoch_batches, make_bc_data
@@ -108,12 +109,18 @@ def ppo_update_costs(args) -> dict:
                       average_gae=False, shifted=False, deactivate_vmap=True)
         else:
             adv = make_advantage(cfg, c)
-        variants[name] = (a, loss, adv, make_optimizer(cfg, actor_params, critic_params, fused=current_code))
+        variants[name] = (a, c, loss, adv, make_optimizer(cfg, actor_params, critic_params, fused=current_code))
     times = {name: {"update_ms": [], "gae_ms": []} for name in variants}
     for _ in range(args.repeats):
         for batch in batches:
-            for name, (a, loss, adv, opt) in variants.items():
+            for name, (a, c, loss, adv, opt) in variants.items():
                 data = batch.clone()
+                if VARIANTS[name][1]:
+                    # what the trainer's collection leaves in the batch: the actor's values of the
+                    # roots with the weights this update starts from (computed in the same pass as
+                    # the actions, so untimed here; the batches were collected once, by another actor)
+                    with torch.no_grad():
+                        data.set(ACTOR_VALUE_KEY, c(data.select(*c.in_keys).clone(False)).get("state_value"))
                 t0 = time.perf_counter()
                 with torch.no_grad():
                     adv(data)

@@ -14,13 +14,13 @@ from torchrl.envs import ExplorationType
 from torchrl.objectives.value import GAE
 
 from expertad.contract import OBS_KEYS
-from policies import core_of, model_of
+from policies import ACTOR_VALUE_KEY, core_of, model_of
 from trainers.objectives.ppo import ExpertPPOLoss, value_from_actor_output
 from trainers.common.threads import keeping_thread_count
 from trainers.rl.values import write_gae_values
 
 __all__ = ["EnvironmentFailure", "WorkerDied", "BatchAdvantage", "push_weights", "shutdown_collector", "frozen_copy", "split_parameters", "set_requires_grad", "make_collector",
-           "make_advantage", "make_loss", "make_optimizer"]
+           "collected_values_are_current", "make_advantage", "make_loss", "make_optimizer"]
 
 
 class EnvironmentFailure(RuntimeError):
@@ -187,21 +187,42 @@ def push_weights(collector, poll_s: float = 0.2) -> None:
 class BatchAdvantage:
     """GAE over a collected batch [*B, T] whose values come from one critic pass over the batch's
     distinct observations (trainers/rl/values.py): the same advantages and value targets as
-    `GAE(value_network=critic)`, for about half its trunk passes."""
+    `GAE(value_network=critic)`, for about half its trunk passes.
 
-    def __init__(self, gae: GAE, critic):
-        self.gae, self.critic = gae, critic
+    `collected_value_key`: where the batch holds the values its collection computed with the
+    weights the update starts from (the actor's `ACTOR_VALUE_KEY`; only true of synchronous
+    collection, where the trainer's weights reach every env before the batch is collected). A call
+    then evaluates only the next observations that are not the following root (episode ends, the
+    last step of every row). `recompute` always runs the critic: for the epochs after the first,
+    when the weights have moved (`loss.recompute_advantage`)."""
+
+    def __init__(self, gae: GAE, critic, collected_value_key: str | None = None):
+        self.gae, self.critic, self.collected_value_key = gae, critic, collected_value_key
         self.last_passes = 0  # observations the critic ran on for the last batch
 
     def __call__(self, data):
+        key = self.collected_value_key
+        known = data.get(key) if key is not None and key in data.keys() else None
+        self.last_passes = write_gae_values(self.critic, data, root_values=known)
+        return self.gae(data)
+
+    def recompute(self, data):
         self.last_passes = write_gae_values(self.critic, data)
         return self.gae(data)
+
+
+def collected_values_are_current(cfg) -> bool:
+    """Whether a collected batch's values were computed with the weights its update starts from:
+    synchronous collection on the local backend (`make_collector`: the trainer pushes its weights
+    before every batch). Asynchronous workers collect the next batch during the update, with older
+    weights, and Ray's collectors are not relied on for the order of pushes and roll-outs."""
+    return not bool(cfg.collector.asynchronous) and str(cfg.collector.get("backend", "local")) == "local"
 
 
 def make_advantage(cfg, critic) -> BatchAdvantage:
     gae = GAE(gamma=float(cfg.loss.gamma), lmbda=float(cfg.loss.gae_lambda), value_network=None,
               average_gae=False)  # values already in the batch (BatchAdvantage writes them)
-    return BatchAdvantage(gae, critic)
+    return BatchAdvantage(gae, critic, ACTOR_VALUE_KEY if collected_values_are_current(cfg) else None)
 
 
 def make_loss(cfg, actor):

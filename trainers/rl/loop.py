@@ -256,8 +256,9 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
                                                                   int(cfg.loss.teacher_decay_frames)))
 
             # ---- advantages, BC logits
-            # GAE computes value and next value with the current critic (the actor's collected
-            # value is filed under ACTOR_VALUE_KEY, so nothing at the root lacks a "next" twin).
+            # GAE: the root values are the actor's of the collection (ACTOR_VALUE_KEY, the current
+            # weights when collection is synchronous), the critic evaluates the next observations
+            # that follow no root; `state_value` is written at the root and in `next` alike.
             with torch.no_grad():
                 adv_module(data)
                 if cfg.loss.value_norm:  # PopArt: statistics of this batch's targets, outputs preserved
@@ -279,7 +280,7 @@ def train_ppo(cfg: DictConfig, env_factory: Callable[..., Any] | None = None) ->
             averages = ppo_epochs(data, loss_module, optimizer, num_epochs=int(cfg.optim.num_epochs),
                                   mini_batch_size=int(cfg.optim.mini_batch_size),
                                   max_grad_norm=float(cfg.optim.max_grad_norm),
-                                  recompute_advantage=adv_module if cfg.loss.recompute_advantage else None)
+                                  recompute_advantage=adv_module.recompute if cfg.loss.recompute_advantage else None)
             t_pushed = time.perf_counter()
             try:
                 push_weights(collector)

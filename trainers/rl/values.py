@@ -13,6 +13,14 @@ Which next observations are new is decided by comparing the tensors, not by read
 so a reset, a truncation or a batch boundary can never be mistaken for a continuation. The values
 are the critic's on the same observations, so the advantages equal the stock ones (to float
 rounding: the rows are evaluated in a different batch).
+
+The root values need no pass at all when the batch already holds them: the actor's one model pass
+during collection computes the value beside the logits and files it under `ACTOR_VALUE_KEY`, with
+the weights the update starts from when the collection is synchronous (the trainer pushes its
+weights before the next batch is collected). `root_values` hands them in, and the critic runs on
+the new next observations only (a few per batch), as SB3's `RolloutBuffer` keeps the values of its
+roll-out and evaluates only the last observation (Raffin et al. 2021, stable-baselines3
+`OnPolicyAlgorithm.collect_rollouts`).
 """
 
 from __future__ import annotations
@@ -42,21 +50,38 @@ def next_is_following_root(data: TensorDictBase, keys=OBS_KEYS) -> torch.Tensor:
     return same
 
 
-def write_gae_values(critic, data: TensorDictBase, value_key: str = "state_value") -> int:
+def write_gae_values(critic, data: TensorDictBase, value_key: str = "state_value",
+                     root_values: torch.Tensor | None = None) -> int:
     """Write `value_key` at the root and in `next` of `data` [*B, T] (time last) with one critic
-    call; returns the number of observations the critic ran on (N plus the new next ones)."""
+    call; returns the number of observations the critic ran on (N plus the new next ones).
+
+    `root_values` [*B, T, 1]: the critic's values of the root observations, already known (the
+    collection's, see the module docstring); then the critic runs on the new next ones only."""
     if data.batch_dims < 1:
         raise ValueError(f"write_gae_values: expected a batch [*B, T] with a time dimension, got {tuple(data.shape)}")
     keys = list(critic.in_keys)
     same = next_is_following_root(data, keys)  # [*B, T]
     new_next = ~same
-    roots = data.select(*keys).reshape(-1)  # [N]
     extra = data.get("next").select(*keys)[new_next]  # [n_new]
-    inputs = torch.cat([roots, extra], 0) if extra.numel() else roots
-    with torch.no_grad():
-        values = critic(inputs.clone(False)).get(value_key)  # [N + n_new, 1]
-    n = roots.numel()
-    root_values = values[:n].reshape(*data.shape, *values.shape[1:])
+    if root_values is not None:
+        if tuple(root_values.shape[: data.batch_dims]) != tuple(data.shape):
+            raise ValueError(f"write_gae_values: root_values of shape {tuple(root_values.shape)} for a batch "
+                             f"of shape {tuple(data.shape)}")
+        n = 0
+        inputs = extra
+    else:
+        roots = data.select(*keys).reshape(-1)  # [N]
+        n = roots.numel()
+        inputs = torch.cat([roots, extra], 0) if extra.numel() else roots
+    if inputs.numel():
+        with torch.no_grad():
+            values = critic(inputs.clone(False)).get(value_key)  # [n + n_new, 1]
+    else:  # known roots and no new next observation: nothing to evaluate
+        values = root_values.new_zeros((0, *root_values.shape[data.batch_dims:]))
+    if root_values is None:
+        root_values = values[:n].reshape(*data.shape, *values.shape[1:])
+    else:
+        root_values = root_values.detach().to(values.dtype)
     tdim, steps = data.batch_dims - 1, data.shape[-1]
     next_values = torch.empty_like(root_values)
     if steps > 1:  # next of step t = root of step t + 1 where `same` (the rest is overwritten below)
