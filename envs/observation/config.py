@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+from expertad.contract import key_name
 from expertad.errors import InputError
 
 BEV_CHANNELS = 4
@@ -73,7 +74,7 @@ class ObservationConfig:
         dataset's fields; keys as tuples or dotted names): the sizes, and the turn intent from the agents'
         feature count. Resolutions and ranges are the defaults (shapes do not record them). InputError
         for shapes no config gives."""
-        s = {".".join(k) if isinstance(k, tuple) else str(k): tuple(int(x) for x in v) for k, v in shapes.items()}
+        s = {key_name(k): tuple(int(x) for x in v) for k, v in shapes.items()}
         need = {"bev": 4, "agents": 3, "map": 3, "ego": 2, "nav.ref_points": 2}
         for name, ndim in need.items():
             if name not in s or len(s[name]) != ndim:
@@ -86,7 +87,7 @@ class ObservationConfig:
                              f"or {AGENT_FEATURES + INTENT_FEATURES} (with the turn intent)")
         config = cls(history=t, bev_rows=rows, bev_cols=cols, agents_count=k, map_lanes=s["map"][0],
                      map_points=s["map"][1], ref_points=s["nav.ref_points"][0], agent_intent=intents[f_agents])
-        got = {".".join(k) if isinstance(k, tuple) else k: v for k, v in config.shapes.items()}
+        got = {key_name(k): v for k, v in config.shapes.items()}
         wrong = {name: (s[name], got[name]) for name in got if name in s and s[name] != got[name]}
         if wrong:
             raise InputError("observation shapes no ObservationConfig gives: "
