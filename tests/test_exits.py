@@ -153,7 +153,7 @@ def test_ppo_user_error_in_env_overrides_is_one_line_exit_2(quick_runs):
 def test_ppo_env_that_raises_exits_1(ppo_runs):
     code, _, err = ppo_runs[1]["env_raises"]
     assert code == 1, err[-3000:]
-    assert "environment failed during a rollout" in err and "simulated simulator crash" in err
+    assert "environment failed during a rollout" in err and "simulated simulator crash" in err, err[-3000:]
 
 
 @pytest.mark.parametrize("sig, status, group", [(signal.SIGINT, 130, True), (signal.SIGTERM, 143, False)])
