@@ -81,7 +81,7 @@ def write_gae_values(critic, data: TensorDictBase, value_key: str = "state_value
     if root_values is None:
         root_values = values[:n].reshape(*data.shape, *values.shape[1:])
     else:
-        root_values = root_values.detach().to(values.dtype)
+        root_values = root_values.detach().to(values.dtype, copy=True)  # its own tensor, not an alias of the actor key
     tdim, steps = data.batch_dims - 1, data.shape[-1]
     next_values = torch.empty_like(root_values)
     if steps > 1:  # next of step t = root of step t + 1 where `same` (the rest is overwritten below)
