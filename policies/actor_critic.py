@@ -25,7 +25,7 @@ Both are plain picklable modules, so they work inside `Collector` and `MultiSync
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -35,7 +35,7 @@ from torchrl.data import Composite
 from torchrl.modules import (MaskedCategorical, ProbabilisticActor, SafeProbabilisticModule,
                              SafeProbabilisticTensorDictSequential, ValueOperator)
 
-from expertad.contract import DENSE_OUT_KEYS, EXPERT_OUT_KEYS, OBS_KEYS, ROUTING_KEYS, key_name
+from expertad.contract import DENSE_OUT_KEYS, EXPERT_OUT_KEYS, OBS_KEYS, key_name
 
 __all__ = [
     "ACTOR_VALUE_KEY",

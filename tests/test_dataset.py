@@ -84,7 +84,7 @@ def test_waypoints_equal_logged_future(dataset):
 
 
 def test_agent_targets_synthetic(tmp_path):
-    T, K = 4, 2
+    T = 4
     ego = torch.tensor([[float(t), 0.0, 0.0] for t in range(T)])
     agents = torch.tensor([[[10.0 + t, 1.0, 0.0], [0.0, 0.0, 0.0]] for t in range(T)])
     ids = torch.tensor([[7, -1]] * T)

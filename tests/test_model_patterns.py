@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from _model_obs import one_thread, random_obs
-from expertad import EXPERT_NAMES, ModelConfig, build_model
+from expertad import ModelConfig, build_model
 from expertad.attention import sparse_attention, token_pair_attention
 
 _single_thread = pytest.fixture(autouse=True, scope="module")(one_thread)
