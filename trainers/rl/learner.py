@@ -185,9 +185,10 @@ def push_weights(collector, poll_s: float = 0.2) -> None:
 
 
 class BatchAdvantage:
-    """GAE over a collected batch [*B, T] whose values come from one critic pass over the batch's
-    distinct observations (trainers/rl/values.py): the same advantages and value targets as
-    `GAE(value_network=critic)`, for about half its trunk passes.
+    """GAE over a collected batch [*B, T] whose values come from at most one critic pass over the
+    batch's distinct observations (trainers/rl/values.py): the same advantages and value targets as
+    `GAE(value_network=critic)`, for about half its trunk passes, or only the N/T new next
+    observations' when the batch's collected values can be used (below).
 
     `collected_value_key`: where the batch holds the values its collection computed with the
     weights the update starts from (the actor's `ACTOR_VALUE_KEY`; only true of synchronous

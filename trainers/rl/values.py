@@ -62,26 +62,22 @@ def write_gae_values(critic, data: TensorDictBase, value_key: str = "state_value
     keys = list(critic.in_keys)
     same = next_is_following_root(data, keys)  # [*B, T]
     new_next = ~same
-    extra = data.get("next").select(*keys)[new_next]  # [n_new]
-    if root_values is not None:
-        if tuple(root_values.shape[: data.batch_dims]) != tuple(data.shape):
-            raise ValueError(f"write_gae_values: root_values of shape {tuple(root_values.shape)} for a batch "
-                             f"of shape {tuple(data.shape)}")
-        n = 0
-        inputs = extra
-    else:
+    extra = data.get("next").select(*keys)[new_next]  # [n_new], never empty: every row's last step is new
+    if root_values is None:
         roots = data.select(*keys).reshape(-1)  # [N]
         n = roots.numel()
         inputs = torch.cat([roots, extra], 0) if extra.numel() else roots
-    if inputs.numel():
-        with torch.no_grad():
-            values = critic(inputs.clone(False)).get(value_key)  # [n + n_new, 1]
-    else:  # known roots and no new next observation: nothing to evaluate
-        values = root_values.new_zeros((0, *root_values.shape[data.batch_dims:]))
+    else:
+        if tuple(root_values.shape[: data.batch_dims]) != tuple(data.shape):
+            raise ValueError(f"write_gae_values: root_values of shape {tuple(root_values.shape)} for a batch "
+                             f"of shape {tuple(data.shape)}")
+        n, inputs = 0, extra
+    with torch.no_grad():
+        values = critic(inputs.clone(False)).get(value_key)  # [n + n_new, 1]
     if root_values is None:
         root_values = values[:n].reshape(*data.shape, *values.shape[1:])
-    else:
-        root_values = root_values.detach().to(values.dtype, copy=True)  # its own tensor, not an alias of the actor key
+    else:  # its own tensor, not an alias of the actor's key
+        root_values = root_values.detach().to(values.dtype, copy=True)
     tdim, steps = data.batch_dims - 1, data.shape[-1]
     next_values = torch.empty_like(root_values)
     if steps > 1:  # next of step t = root of step t + 1 where `same` (the rest is overwritten below)
