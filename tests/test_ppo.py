@@ -560,3 +560,23 @@ def test_lane_shaping_reaches_the_training_envs(tmp_path):
     finally:
         shaped.close()
         plain.close()
+
+
+def test_a_repeated_scenario_weights_the_slots_and_is_checked_once(tmp_path, monkeypatch):
+    """env.scenarios=[highway, merge, merge, merge]: 3 of 4 slots drive merge; the periodic check
+    evaluates each scenario once, in the listed order."""
+    import trainers.rl.loop as loop
+    from trainers.rl.envs import _env_slot_fns
+
+    cfg = make_cfg(tmp_path / "run", "collector.num_workers=1", "collector.envs_per_worker=4",
+                   "env.scenarios=[highway,merge,merge,merge]")
+    assert [fn.args[0] for fn in _env_slot_fns(cfg, None, None)] == ["highway", "merge", "merge", "merge"]
+    seen = {}
+
+    def fake_evaluate(policies, scenarios, *args, **kwargs):
+        seen["scenarios"] = list(scenarios)
+        return {"policies": {policies[0].label: {"overall": {"driving_score": 1.0}}}}
+
+    monkeypatch.setattr(loop, "evaluate_policies", fake_evaluate)
+    loop.evaluate_checkpoint(tmp_path / "x.pt", "x", cfg)
+    assert seen["scenarios"] == ["highway", "merge"]

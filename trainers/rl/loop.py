@@ -67,7 +67,8 @@ def _resolve_model_source(cfg) -> tuple[Path | None, dict | None, dict | None, d
 def evaluate_checkpoint(path: Path, label: str, cfg) -> dict[str, Any]:
     """Closed-loop metrics (trainers/evaluation, definitions in docs/evaluation.md) on held-out seeds."""
     scenarios = cfg.logger.eval_scenarios or scenario_list(cfg)
-    scenarios = [scenarios] if isinstance(scenarios, str) else list(scenarios)
+    # each scenario once: a name repeated in env.scenarios weights the training mixture, not the check
+    scenarios = list(dict.fromkeys([scenarios] if isinstance(scenarios, str) else scenarios))
     overrides = env_overrides(cfg)
     results = evaluate_policies(
         [PolicySpec(label, "checkpoint", str(path))], scenarios, int(cfg.logger.eval_episodes),
