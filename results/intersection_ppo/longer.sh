@@ -7,7 +7,7 @@
 cd /work/wt_s9; export PYTHONPATH=/work/wt_s9
 S=${1:-1}; F=${2:-65536}; K=$((F / 1024))k; R=/work/main/runs/ippo; OUT=/work/main/results/intersection_ppo
 BASE=/work/main/results/intersection_hidden_state; BC=/work/main/runs/scaling/intent1000-s$S/checkpoints/last.pt
-while [ ! -f $R/${WAIT_FOR:-all_s2.end} ]; do sleep 20; done
+while [ -n "$WAIT_FOR" ] && [ ! -f $R/$WAIT_FOR ]; do sleep 20; done
 if [ ! -f $R/ppo${K}_s$S.end ]; then
   [ -d $R/ppo$K-s$S ] || cp -r $R/ppo-s$S $R/ppo$K-s$S
   date +%s > $R/ppo${K}_s$S.start
