@@ -66,7 +66,7 @@ def write_gae_values(critic, data: TensorDictBase, value_key: str = "state_value
     if root_values is None:
         roots = data.select(*keys).reshape(-1)  # [N]
         n = roots.numel()
-        inputs = torch.cat([roots, extra], 0) if extra.numel() else roots
+        inputs = torch.cat([roots, extra], 0)
     else:
         if tuple(root_values.shape[: data.batch_dims]) != tuple(data.shape):
             raise ValueError(f"write_gae_values: root_values of shape {tuple(root_values.shape)} for a batch "
